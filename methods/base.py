@@ -1,0 +1,236 @@
+"""The method plugin contract (DESIGN section 4): ``Method``, ``Solution``, ``BatchSolution``, statuses.
+
+A method is a class derived from ``Method``. It is configured with keyword arguments whose names and
+default values are its class attribute ``parameters``; values are converted to the type of the default
+(strings from the CLI are parsed), and ``check_parameters`` may add range rules. ``solve(p)`` is the timed
+region; ``prepare(p)`` builds whatever depends only on the problem's shape; ``solve_batch(ps)`` solves a
+whole ``ProblemSet`` (vectorised where the method declares the capability ``batch``); ``reset()`` forgets
+warm-start state (the runner calls it at the start of every trajectory).
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+
+import problems
+from problems.sets import coerce_value
+
+
+class MethodError(ValueError):
+    """A bad method name, parameter or value; or a method that breaks the contract."""
+
+
+class Status(str, enum.Enum):
+    SOLVED = "solved"          # the method answers; a method that ignores limits still says solved
+    INFEASIBLE = "infeasible"  # the method proved that no f meets the limits
+    FAILED = "failed"          # it gave up, or its answer is not trustworthy (e.g. a singular S)
+    ERROR = "error"            # it raised; the runner fills this in with the traceback
+    TIMEOUT = "timeout"        # it exceeded the runner's per-solve time limit
+
+    def __str__(self) -> str:
+        return self.value
+
+
+STATUSES = tuple(s.value for s in Status)
+
+CAPABILITIES = frozenset({
+    "force_limits",        # honours lower/upper bounds on f
+    "torque_limits",       # honours joint-torque limits of instances with arms
+    "weights",             # uses the instance's (or a given) weight vector
+    "internal_reference",  # accepts a reference for the internal wrench (eps)
+    "warm_start",          # uses the previous solve along a trajectory; reset() forgets it
+    "batch",               # solve_batch is vectorised over the set, not a loop over solve
+    "infeasibility",       # can prove infeasibility (returns status "infeasible")
+})
+
+
+@dataclass
+class Solution:
+    """One answer: the stacked wrench ``f = [F1; n1; F2; n2]`` (12,) and an honest status."""
+
+    f: np.ndarray
+    status: str = Status.SOLVED.value
+    eps: np.ndarray | None = None
+    message: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.f = np.asarray(self.f, dtype=float)
+        self.status = Status(self.status).value
+        if self.eps is not None:
+            self.eps = np.asarray(self.eps, dtype=float)
+
+    @classmethod
+    def failure(cls, status: str, message: str, **info) -> "Solution":
+        """A solution without an answer (f is NaN)."""
+        return cls(np.full(12, np.nan), status, None, message, dict(info))
+
+
+@dataclass
+class BatchSolution:
+    """Answers for a whole set: ``f`` (n, 12), ``status`` (n,) str, optional ``eps`` (n, 6), ``message``
+    (n,) str, and ``info`` of per-instance arrays (n,) or set-wide scalars."""
+
+    f: np.ndarray
+    status: np.ndarray
+    eps: np.ndarray | None = None
+    message: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.f = np.asarray(self.f, dtype=float)
+        n = self.f.shape[0]
+        status = np.asarray(self.status, dtype=object)
+        if status.ndim == 0:
+            status = np.full(n, status.item(), dtype=object)
+        self.status = np.array([Status(s).value for s in status], dtype=object)
+        self.message = np.full(n, "", dtype=object) if self.message is None else np.asarray(self.message, dtype=object)
+        if self.eps is not None:
+            self.eps = np.asarray(self.eps, dtype=float)
+
+    def __len__(self) -> int:
+        return self.f.shape[0]
+
+    def __getitem__(self, i: int) -> Solution:
+        info = {k: (v[i] if isinstance(v, np.ndarray) and v.shape[:1] == (len(self),) else v) for k, v in self.info.items()}
+        eps = None if self.eps is None else self.eps[i]
+        return Solution(self.f[i], self.status[i], eps, str(self.message[i]), info)
+
+    @classmethod
+    def from_solutions(cls, solutions: Sequence[Solution]) -> "BatchSolution":
+        f = np.stack([s.f for s in solutions]) if solutions else np.zeros((0, 12))
+        eps = None
+        if solutions and all(s.eps is not None for s in solutions):
+            eps = np.stack([s.eps for s in solutions])
+        keys = sorted({k for s in solutions for k in s.info if np.isscalar(s.info[k])})
+        info = {k: np.array([s.info.get(k, np.nan) for s in solutions]) for k in keys}
+        return cls(f, np.array([s.status for s in solutions], dtype=object), eps,
+                   np.array([s.message for s in solutions], dtype=object), info)
+
+
+def _param_repr(value: Any) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, np.ndarray):
+        return "array" + str(value.shape).replace(" ", "")
+    if callable(value):
+        return getattr(value, "__qualname__", "callable")
+    return str(value)
+
+
+class Method:
+    """Base class of every load-distribution method (see the module docstring)."""
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    parameters: ClassVar[Mapping[str, Any]] = {}
+    # Optional: parameter -> tuple of accepted types (for example (str, np.ndarray, collections.abc.Callable))
+    # for parameters that are not plain scalars. Such values are taken as given after an isinstance check;
+    # a list is turned into an array where np.ndarray is accepted.
+    parameter_types: ClassVar[Mapping[str, tuple[type, ...]]] = {}
+    capabilities: ClassVar[frozenset[str]] = frozenset()
+    requires: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, **params: Any) -> None:
+        unknown = sorted(set(params) - set(self.parameters))
+        if unknown:
+            raise MethodError(
+                f"{self.name}: unknown parameter {unknown[0]!r}; accepted: {self.describe_parameters()}"
+            )
+        values = dict(self.parameters)
+        for key, value in params.items():
+            values[key] = self._coerce(key, value)
+        self.params: dict[str, Any] = values
+        self.check_parameters()
+
+    # --- configuration ------------------------------------------------------------------------------
+    @classmethod
+    def describe_parameters(cls) -> str:
+        return ", ".join(f"{k}={_param_repr(v)}" for k, v in cls.parameters.items()) or "none"
+
+    def _coerce(self, key: str, value: Any) -> Any:
+        default = self.parameters[key]
+        accepted = self.parameter_types.get(key)
+        if accepted is not None:
+            if isinstance(value, (list, tuple)) and np.ndarray in accepted:
+                value = np.asarray(value, dtype=float)
+            if isinstance(value, accepted):
+                return value
+            names = ", ".join(t.__name__ for t in accepted)
+            raise MethodError(f"{self.name}: parameter {key}={_param_repr(value)!s} has the wrong type; accepted: {names}")
+        try:
+            return coerce_value(value, default)
+        except ValueError as exc:
+            raise MethodError(
+                f"{self.name}: parameter {key}={value!r} is rejected ({exc}); accepted: {key} of type "
+                f"{type(default).__name__} (default {default!r})"
+            ) from None
+
+    def check_parameters(self) -> None:
+        """Range rules on ``self.params``; raise ``MethodError`` naming the parameter, value and rule."""
+
+    @property
+    def key(self) -> str:
+        """Canonical configuration string, ``name[k=v,...]`` with every parameter that differs from its default."""
+        changed = [(k, v) for k, v in self.params.items() if not _same(v, self.parameters[k])]
+        if not changed:
+            return self.name
+        return f"{self.name}[{','.join(f'{k}={_param_repr(v)}' for k, v in sorted(changed))}]"
+
+    def __repr__(self) -> str:
+        return f"<method {self.key}>"
+
+    @classmethod
+    def solver_versions(cls) -> dict[str, str]:
+        """Versions of the libraries in ``requires`` (for provenance and ``method_hash``)."""
+        versions = {}
+        for mod_name in cls.requires:
+            try:
+                mod = importlib.import_module(mod_name)
+            except ImportError:
+                versions[mod_name] = "missing"
+                continue
+            versions[mod_name] = str(getattr(mod, "__version__", "unknown"))
+        return versions
+
+    def settings(self) -> dict[str, Any]:
+        """The settings the method (and its solver) run with, for the report; by default its parameters."""
+        return {k: _param_repr(v) for k, v in self.params.items()}
+
+    # --- the contract -------------------------------------------------------------------------------
+    def prepare(self, p: problems.LoadProblem) -> None:
+        """Build matrices or solver objects for instances shaped like ``p`` (untimed, or timed apart)."""
+
+    def solve(self, p: problems.LoadProblem) -> Solution:  # pragma: no cover - abstract
+        raise NotImplementedError(f"{self.name}: solve is not implemented")
+
+    def solve_batch(self, ps: problems.ProblemSet) -> BatchSolution:
+        """Answers for a whole set; the default loops over ``solve``, with ``reset`` at each trajectory start."""
+        solutions: list[Solution | None] = [None] * len(ps)
+        if len(ps):
+            self.prepare(ps[0])
+        for _, idx in ps.trajectories():
+            self.reset()
+            for i in idx:
+                solutions[int(i)] = self.solve(ps[int(i)])
+        return BatchSolution.from_solutions(solutions)  # type: ignore[arg-type]
+
+    def reset(self) -> None:
+        """Forget warm-start state."""
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape and bool(np.array_equal(a, b))
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    try:
+        return bool(a == b) and type(a) is type(b)
+    except Exception:  # noqa: BLE001 - exotic values compare unequal
+        return False

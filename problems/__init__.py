@@ -1,0 +1,19 @@
+"""ldbench problems: the rigid-body model of the held object and the shared problem instances."""
+
+from .instance import Arms, LoadProblem, ProblemError, ProblemSet
+from .rigid_body import (
+    STANDARD_GRAVITY,
+    grasp_matrix,
+    grasp_matrix_inv,
+    null_space,
+    object_wrench,
+    skew,
+    stacked_grasp_matrix,
+)
+from .sets import available_sets, default_sets, get_set, set_info
+
+__all__ = [
+    "Arms", "LoadProblem", "ProblemError", "ProblemSet", "STANDARD_GRAVITY", "available_sets",
+    "default_sets", "get_set", "grasp_matrix", "grasp_matrix_inv", "null_space", "object_wrench",
+    "set_info", "skew", "stacked_grasp_matrix",
+]

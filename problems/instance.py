@@ -1,0 +1,486 @@
+"""Problem instances: ``LoadProblem``, ``Arms`` and ``ProblemSet`` (DESIGN section 3).
+
+Every field is validated at construction; a bad value raises ``ProblemError`` naming the field, the value
+and the rule. Arrays are stored read-only, so an instance really is frozen.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from . import rigid_body
+
+
+class ProblemError(ValueError):
+    """An invalid problem instance, problem set or set option."""
+
+
+_REL_TOL = 1e-9
+
+
+def _show(value) -> str:
+    a = np.asarray(value)
+    if a.size > 12:
+        return f"array of shape {a.shape}"
+    return np.array2string(a, precision=6, separator=", ") if a.ndim else repr(a.item())
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def _array(name: str, value, shape: tuple[int, ...], *, allow_inf: bool = False) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(f"{name}: {value!r} is not numeric ({exc})") from None
+    if a.shape != shape:
+        raise ProblemError(f"{name}: shape {a.shape} is wrong; the rule is shape {shape}")
+    bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
+    if bad.any():
+        rule = "no NaN" if allow_inf else "finite values (no NaN or inf)"
+        raise ProblemError(f"{name}: {_show(a)} breaks the rule {rule}")
+    return _frozen(a)
+
+
+def _vector(name: str, value, n: int) -> np.ndarray:
+    return _array(name, value, (n,))
+
+
+def _check_inertia(K: np.ndarray) -> None:
+    scale = max(float(np.abs(K).max()), np.finfo(float).tiny)
+    if np.abs(K - K.T).max() > _REL_TOL * scale:
+        raise ProblemError(f"inertia: {_show(K)} is not symmetric; the rule is K == K.T")
+    moments = np.linalg.eigvalsh(K)
+    if moments[0] <= 0.0:
+        raise ProblemError(
+            f"inertia: principal moments {_show(moments)} are not all > 0; the rule is K positive definite"
+        )
+    a, b, c = moments
+    if c > (a + b) * (1.0 + _REL_TOL):
+        raise ProblemError(
+            f"inertia: principal moments {_show(moments)} break the triangle inequality "
+            f"(largest {c:.6g} > sum of the others {a + b:.6g}); no rigid body has them"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Arms:
+    """The two serial arms of eq. 1 at one instant: ``tau_i = bias_i + J_i^T f_i``.
+
+    ``J_i`` is the 6 x N_i geometric Jacobian of grasp point i in the world frame (linear rows first,
+    Pinocchio ``LOCAL_WORLD_ALIGNED``), ``bias_i = D_i qdd_i + C_i``, ``tau_max_i`` the joint effort
+    limits (> 0, inf for none). ``q, qd, qdd`` are the stacked joint states ``[q1; q2]`` (N1 + N2,),
+    kept for provenance and validation; ``scene`` names the scene that produced them.
+    """
+
+    J1: np.ndarray
+    J2: np.ndarray
+    bias1: np.ndarray
+    bias2: np.ndarray
+    tau_max1: np.ndarray
+    tau_max2: np.ndarray
+    q: np.ndarray | None = None
+    qd: np.ndarray | None = None
+    qdd: np.ndarray | None = None
+    scene: str = ""
+
+    def __post_init__(self) -> None:
+        dims = []
+        for i in (1, 2):
+            J = np.asarray(getattr(self, f"J{i}"), dtype=float)
+            if J.ndim != 2 or J.shape[0] != 6 or J.shape[1] < 1:
+                raise ProblemError(f"arms.J{i}: shape {J.shape} is wrong; the rule is shape (6, N{i}) with N{i} >= 1")
+            n = J.shape[1]
+            dims.append(n)
+            object.__setattr__(self, f"J{i}", _array(f"arms.J{i}", J, (6, n)))
+            object.__setattr__(self, f"bias{i}", _vector(f"arms.bias{i}", getattr(self, f"bias{i}"), n))
+            tau = _array(f"arms.tau_max{i}", getattr(self, f"tau_max{i}"), (n,), allow_inf=True)
+            if (tau <= 0).any():
+                raise ProblemError(f"arms.tau_max{i}: {_show(tau)} breaks the rule tau_max > 0")
+            object.__setattr__(self, f"tau_max{i}", tau)
+        for name in ("q", "qd", "qdd"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _vector(f"arms.{name}", value, sum(dims)))
+        object.__setattr__(self, "scene", str(self.scene))
+
+    @property
+    def dofs(self) -> tuple[int, int]:
+        return self.J1.shape[1], self.J2.shape[1]
+
+    def joint_torques(self, f) -> tuple[np.ndarray, np.ndarray]:
+        """tau_i = bias_i + J_i^T f_i (eq. 1) for the stacked wrench f (12,)."""
+        f = np.asarray(f, dtype=float)
+        return self.bias1 + self.J1.T @ f[:6], self.bias2 + self.J2.T @ f[6:]
+
+
+_LABELS = ("set", "name", "family")
+
+
+@dataclass(frozen=True, eq=False)
+class LoadProblem:
+    """One instance of the load-distribution problem ``L f = Y`` (eqs. 3-7).
+
+    ``r1, r2`` point from each grasp point to the centre of mass; ``accel`` is the CoM acceleration,
+    ``omega``/``alpha`` the angular velocity/acceleration, all in the world frame and SI units.
+    ``lower``/``upper`` bound f = [F1; n1; F2; n2] (+-inf where unbounded), ``weights`` define the
+    reference cost 1/2 f^T diag(w) f. ``extra`` holds named per-instance arrays a set attaches (for
+    example the matrix M a sweep prescribes); ``sweep`` and ``t`` are NaN when not used.
+    """
+
+    mass: float
+    inertia: np.ndarray
+    r1: np.ndarray
+    r2: np.ndarray
+    accel: np.ndarray | None = None
+    omega: np.ndarray | None = None
+    alpha: np.ndarray | None = None
+    gravity: np.ndarray | None = None
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    arms: Arms | None = None
+    set: str = ""
+    name: str = ""
+    family: str = ""
+    sweep: float = math.nan
+    t: float = math.nan
+    extra: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        try:
+            mass = float(self.mass)
+        except (TypeError, ValueError):
+            raise ProblemError(f"mass: {self.mass!r} is not a number") from None
+        if not math.isfinite(mass) or mass <= 0.0:
+            raise ProblemError(f"mass: {mass!r} breaks the rule mass > 0 and finite")
+        set_ = object.__setattr__
+        set_(self, "mass", mass)
+        K = _array("inertia", self.inertia, (3, 3))
+        _check_inertia(K)
+        set_(self, "inertia", K)
+        set_(self, "r1", _vector("r1", self.r1, 3))
+        set_(self, "r2", _vector("r2", self.r2, 3))
+        for name in ("accel", "omega", "alpha"):
+            value = getattr(self, name)
+            set_(self, name, _vector(name, np.zeros(3) if value is None else value, 3))
+        set_(self, "gravity", _vector("gravity", rigid_body.STANDARD_GRAVITY if self.gravity is None else self.gravity, 3))
+        lower = _array("lower", np.full(12, -np.inf) if self.lower is None else self.lower, (12,), allow_inf=True)
+        upper = _array("upper", np.full(12, np.inf) if self.upper is None else self.upper, (12,), allow_inf=True)
+        if (lower == np.inf).any():
+            raise ProblemError(f"lower: {_show(lower)} breaks the rule lower < +inf")
+        if (upper == -np.inf).any():
+            raise ProblemError(f"upper: {_show(upper)} breaks the rule upper > -inf")
+        bad = np.flatnonzero(lower > upper)
+        if bad.size:
+            j = int(bad[0])
+            raise ProblemError(
+                f"lower/upper: component {j} has lower {lower[j]!r} > upper {upper[j]!r}; the rule is lower <= upper"
+            )
+        set_(self, "lower", lower)
+        set_(self, "upper", upper)
+        weights = _vector("weights", np.ones(12) if self.weights is None else self.weights, 12)
+        if (weights <= 0).any():
+            raise ProblemError(f"weights: {_show(weights)} breaks the rule weights > 0")
+        set_(self, "weights", weights)
+        if self.arms is not None and not isinstance(self.arms, Arms):
+            raise ProblemError(f"arms: {type(self.arms).__name__} is not an Arms")
+        for name in _LABELS:
+            value = getattr(self, name)
+            if not isinstance(value, str):
+                raise ProblemError(f"{name}: {value!r} breaks the rule: a label is a str")
+        for name in ("sweep", "t"):
+            try:
+                set_(self, name, float(getattr(self, name)))
+            except (TypeError, ValueError):
+                raise ProblemError(f"{name}: {getattr(self, name)!r} is not a number") from None
+        extra = {}
+        for key, value in dict(self.extra).items():
+            if not isinstance(key, str) or not key.isidentifier():
+                raise ProblemError(f"extra: key {key!r} breaks the rule: keys are identifiers")
+            a = np.asarray(value, dtype=float)
+            extra[key] = _array(f"extra[{key!r}]", a, a.shape, allow_inf=True)
+        set_(self, "extra", extra)
+
+    # Derived quantities (eqs. 4, 6, 7), cached on first use.
+    @cached_property
+    def L1(self) -> np.ndarray:
+        return _frozen(rigid_body.grasp_matrix(self.r1))
+
+    @cached_property
+    def L2(self) -> np.ndarray:
+        return _frozen(rigid_body.grasp_matrix(self.r2))
+
+    @cached_property
+    def L(self) -> np.ndarray:
+        return _frozen(np.hstack([self.L1, self.L2]))
+
+    @cached_property
+    def Y(self) -> np.ndarray:
+        return _frozen(rigid_body.object_wrench(self.mass, self.inertia, self.accel, self.omega, self.alpha, self.gravity))
+
+    @cached_property
+    def N(self) -> np.ndarray:
+        """Null-space basis of L, ``[-inv(L1) L2; I]``."""
+        return _frozen(rigid_body.null_space(self.r1, self.r2))
+
+    @property
+    def has_limits(self) -> bool:
+        return bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any() or self.has_torque_limits)
+
+    @property
+    def has_force_limits(self) -> bool:
+        return bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any())
+
+    @property
+    def has_torque_limits(self) -> bool:
+        a = self.arms
+        return a is not None and bool(np.isfinite(a.tau_max1).any() or np.isfinite(a.tau_max2).any())
+
+    def replace(self, **changes) -> "LoadProblem":
+        """A copy with some fields changed (validated again)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return LoadProblem(**values)
+
+
+# ----------------------------------------------------------------------------------------------------
+# ProblemSet
+
+_VECTOR_FIELDS = ("r1", "r2", "accel", "omega", "alpha", "gravity")
+_ARM_ARRAYS = ("J1", "J2", "bias1", "bias2", "tau_max1", "tau_max2")
+_ARM_STATES = ("q", "qd", "qdd")
+_FORMAT = "ldbench-problemset-1"
+
+
+def _json_safe(value):
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+class ProblemSet(Sequence[LoadProblem]):
+    """An ordered, named collection of ``LoadProblem`` with stacked (struct-of-arrays) views.
+
+    ``options`` are the options the set was built with; ``meta`` is free JSON-compatible metadata
+    (description, construction rule, measured fractions). Trajectory sets keep instances in time order,
+    grouped by ``name``.
+    """
+
+    def __init__(self, name: str, problems: Sequence[LoadProblem], options: Mapping[str, Any] | None = None,
+                 meta: Mapping[str, Any] | None = None) -> None:
+        self.name = str(name)
+        self.problems: tuple[LoadProblem, ...] = tuple(problems)
+        for i, p in enumerate(self.problems):
+            if not isinstance(p, LoadProblem):
+                raise ProblemError(f"problems[{i}]: {type(p).__name__} is not a LoadProblem")
+        self.options = dict(options or {})
+        self.meta = dict(meta or {})
+        try:
+            json.dumps(_json_safe(self.options)), json.dumps(_json_safe(self.meta))
+        except (TypeError, ValueError) as exc:
+            raise ProblemError(f"options/meta of set {self.name!r} are not JSON-compatible ({exc})") from None
+
+    def __len__(self) -> int:
+        return len(self.problems)
+
+    def __iter__(self) -> Iterator[LoadProblem]:
+        return iter(self.problems)
+
+    def __getitem__(self, index):
+        if isinstance(index, (int, np.integer)):
+            return self.problems[index]
+        if isinstance(index, slice):
+            chosen = self.problems[index]
+        else:
+            idx = np.asarray(index)
+            if idx.dtype == bool:
+                idx = np.flatnonzero(idx)
+            chosen = [self.problems[int(i)] for i in idx]
+        return ProblemSet(self.name, chosen, self.options, self.meta)
+
+    def __repr__(self) -> str:
+        return f"ProblemSet({self.name!r}, {len(self)} instances, options={self.options})"
+
+    # --- stacked views ------------------------------------------------------------------------------
+    def _stack(self, attr: str) -> np.ndarray:
+        if not self.problems:
+            raise ProblemError(f"set {self.name!r} is empty; nothing to stack for {attr}")
+        return _frozen(np.stack([getattr(p, attr) for p in self.problems]))
+
+    @cached_property
+    def mass(self) -> np.ndarray:
+        return _frozen(np.array([p.mass for p in self.problems], dtype=float))
+
+    @cached_property
+    def inertia(self) -> np.ndarray:
+        return self._stack("inertia")
+
+    r1 = cached_property(lambda self: self._stack("r1"))
+    r2 = cached_property(lambda self: self._stack("r2"))
+    accel = cached_property(lambda self: self._stack("accel"))
+    omega = cached_property(lambda self: self._stack("omega"))
+    alpha = cached_property(lambda self: self._stack("alpha"))
+    gravity = cached_property(lambda self: self._stack("gravity"))
+    lower = cached_property(lambda self: self._stack("lower"))
+    upper = cached_property(lambda self: self._stack("upper"))
+    weights = cached_property(lambda self: self._stack("weights"))
+
+    @cached_property
+    def sweep(self) -> np.ndarray:
+        return _frozen(np.array([p.sweep for p in self.problems], dtype=float))
+
+    @cached_property
+    def t(self) -> np.ndarray:
+        return _frozen(np.array([p.t for p in self.problems], dtype=float))
+
+    @cached_property
+    def names(self) -> np.ndarray:
+        return np.array([p.name for p in self.problems], dtype=str)
+
+    @cached_property
+    def families(self) -> np.ndarray:
+        return np.array([p.family for p in self.problems], dtype=str)
+
+    @cached_property
+    def L1(self) -> np.ndarray:
+        return _frozen(rigid_body.grasp_matrix(self.r1))
+
+    @cached_property
+    def L2(self) -> np.ndarray:
+        return _frozen(rigid_body.grasp_matrix(self.r2))
+
+    @cached_property
+    def L(self) -> np.ndarray:
+        return _frozen(np.concatenate([self.L1, self.L2], axis=-1))
+
+    @cached_property
+    def Y(self) -> np.ndarray:
+        return _frozen(rigid_body.object_wrench(self.mass, self.inertia, self.accel, self.omega, self.alpha, self.gravity))
+
+    @cached_property
+    def N(self) -> np.ndarray:
+        return _frozen(rigid_body.null_space(self.r1, self.r2))
+
+    @property
+    def has_arms(self) -> bool:
+        return bool(self.problems) and all(p.arms is not None for p in self.problems)
+
+    def arm_array(self, attr: str) -> np.ndarray:
+        """A stacked ``Arms`` field (for example ``"J1"``, (n, 6, N1)); every instance must have arms of one shape."""
+        if not self.has_arms:
+            raise ProblemError(f"set {self.name!r}: not every instance has arms, so arms.{attr} cannot be stacked")
+        try:
+            return _frozen(np.stack([getattr(p.arms, attr) for p in self.problems]))
+        except ValueError:
+            raise ProblemError(f"set {self.name!r}: arms.{attr} differs in shape between instances") from None
+
+    def extra_array(self, key: str) -> np.ndarray:
+        """The stacked ``extra[key]`` of every instance."""
+        try:
+            return _frozen(np.stack([p.extra[key] for p in self.problems]))
+        except KeyError:
+            raise ProblemError(f"set {self.name!r}: extra[{key!r}] is missing on some instance") from None
+
+    @property
+    def is_trajectory(self) -> bool:
+        return bool(self.problems) and bool(np.isfinite(self.t).all())
+
+    def trajectories(self) -> list[tuple[str, np.ndarray]]:
+        """The trajectories in order: (name, indices of its instances in time order)."""
+        order: dict[str, list[int]] = {}
+        for i, p in enumerate(self.problems):
+            order.setdefault(p.name, []).append(i)
+        return [(name, np.asarray(idx)) for name, idx in order.items()]
+
+    # --- npz io -------------------------------------------------------------------------------------
+    def save(self, path) -> Path:
+        """Write the set to ``path`` (.npz, no pickle); ``ProblemSet.load`` restores it bit for bit."""
+        path = Path(path)
+        n = len(self)
+        arrays: dict[str, np.ndarray] = {
+            "format": np.array(_FORMAT),
+            "set_name": np.array(self.name),
+            "options_json": np.array(json.dumps(_json_safe(self.options), sort_keys=True)),
+            "meta_json": np.array(json.dumps(_json_safe(self.meta), sort_keys=True)),
+            "count": np.array(n),
+        }
+        if n:
+            arrays["mass"] = self.mass
+            for name in ("inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t"):
+                arrays[name] = getattr(self, name)
+            for name in _LABELS:
+                arrays[f"label_{name}"] = np.array([getattr(p, name) for p in self.problems], dtype=str)
+            keys = sorted(self.problems[0].extra)
+            if any(sorted(p.extra) != keys for p in self.problems):
+                raise ProblemError(f"set {self.name!r}: extra keys differ between instances; cannot save")
+            for key in keys:
+                arrays[f"extra_{key}"] = self.extra_array(key)
+            with_arms = [p.arms is not None for p in self.problems]
+            if any(with_arms) and not all(with_arms):
+                raise ProblemError(f"set {self.name!r}: only some instances have arms; cannot save")
+            if all(with_arms):
+                for name in _ARM_ARRAYS:
+                    arrays[f"arms_{name}"] = self.arm_array(name)
+                for name in _ARM_STATES:
+                    present = [getattr(p.arms, name) is not None for p in self.problems]
+                    if all(present):
+                        arrays[f"arms_{name}"] = self.arm_array(name)
+                    elif any(present):
+                        raise ProblemError(f"set {self.name!r}: arms.{name} is set on only some instances")
+                arrays["arms_scene"] = np.array([p.arms.scene for p in self.problems], dtype=str)
+        with open(path, "wb") as fh:
+            np.savez(fh, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "ProblemSet":
+        path = Path(path)
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise ProblemError(f"problem file {str(path)!r}: cannot be read as .npz ({exc})") from None
+        with data:
+            if "format" not in data or str(data["format"]) != _FORMAT:
+                raise ProblemError(f"problem file {str(path)!r}: not an ldbench problem set (format {_FORMAT})")
+            n = int(data["count"])
+            name = str(data["set_name"])
+            options = json.loads(str(data["options_json"]))
+            meta = json.loads(str(data["meta_json"]))
+            problems = []
+            if n:
+                cols = {k: data[k] for k in data.files}
+                extra_keys = [k[len("extra_"):] for k in cols if k.startswith("extra_")]
+                has_arms = "arms_J1" in cols
+                for i in range(n):
+                    arms = None
+                    if has_arms:
+                        kw = {a: cols[f"arms_{a}"][i] for a in _ARM_ARRAYS}
+                        for a in _ARM_STATES:
+                            kw[a] = cols[f"arms_{a}"][i] if f"arms_{a}" in cols else None
+                        arms = Arms(scene=str(cols["arms_scene"][i]), **kw)
+                    problems.append(LoadProblem(
+                        mass=cols["mass"][i], inertia=cols["inertia"][i],
+                        **{k: cols[k][i] for k in (*_VECTOR_FIELDS, "lower", "upper", "weights")},
+                        arms=arms,
+                        **{k: str(cols[f"label_{k}"][i]) for k in _LABELS},
+                        sweep=cols["sweep"][i], t=cols["t"][i],
+                        extra={k: cols[f"extra_{k}"][i] for k in extra_keys},
+                    ))
+        return cls(name, problems, options, meta)

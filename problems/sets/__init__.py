@@ -1,0 +1,141 @@
+"""Named problem sets: one module per set, each declaring
+
+``NAME`` (registry key), ``DESCRIPTION`` (one line), ``OPTIONS`` (option -> default), ``DEFAULT``
+(part of the default run) and ``build(**options) -> ProblemSet``.
+
+``available_sets()`` lists them, ``get_set(name, **options)`` builds one after checking its options.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..instance import ProblemError, ProblemSet
+
+# Built-in set modules, in the order they are listed.
+_MODULES = ("beam", "random", "lift")
+
+
+@dataclass(frozen=True)
+class SetInfo:
+    name: str
+    description: str
+    options: Mapping[str, Any]
+    default: bool
+    module: ModuleType
+
+
+_registry: dict[str, SetInfo] | None = None
+
+
+def _load() -> dict[str, SetInfo]:
+    global _registry
+    if _registry is None:
+        reg = {}
+        for mod_name in _MODULES:
+            mod = importlib.import_module(f"{__name__}.{mod_name}")
+            reg[mod.NAME] = SetInfo(mod.NAME, mod.DESCRIPTION, dict(mod.OPTIONS), bool(mod.DEFAULT), mod)
+        _registry = reg
+    return _registry
+
+
+def available_sets() -> list[str]:
+    """Names of every registered problem set."""
+    return list(_load())
+
+
+def set_info(name: str) -> SetInfo:
+    reg = _load()
+    if name not in reg:
+        raise ProblemError(f"set: {name!r} is unknown; the known sets are {', '.join(reg)}")
+    return reg[name]
+
+
+def default_sets() -> list[str]:
+    return [n for n, info in _load().items() if info.default]
+
+
+def coerce_value(value: Any, default: Any) -> Any:
+    """Convert ``value`` to the type of ``default``; strings (from the CLI or TOML) are parsed.
+
+    Raises ``ValueError`` when the value cannot be read as that type. A ``None`` default accepts anything.
+    """
+    kind = type(default)
+    if default is None:
+        return value
+    if kind is bool:
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if isinstance(value, str) and value.strip().lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.strip().lower() in ("true", "1", "yes")
+        raise ValueError(f"{value!r} is not a bool")
+    if kind is int:
+        if isinstance(value, (bool, np.bool_)) or isinstance(value, float) and not value.is_integer():
+            raise ValueError(f"{value!r} is not an int")
+        try:
+            return int(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{value!r} is not an int") from None
+    if kind is float:
+        if isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"{value!r} is not a float")
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{value!r} is not a float") from None
+    if kind is str:
+        if isinstance(value, str):
+            return value
+        raise ValueError(f"{value!r} is not a str")
+    if isinstance(value, kind):
+        return value
+    raise ValueError(f"{value!r} is not a {kind.__name__}")
+
+
+def coerce_option(owner: str, key: str, value: Any, default: Any) -> Any:
+    try:
+        return coerce_value(value, default)
+    except ValueError as exc:
+        raise ProblemError(f"{owner}: option {key}={value!r} is rejected ({exc}; default {default!r})") from None
+
+
+def resolve_options(name: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    info = set_info(name)
+    unknown = sorted(set(options) - set(info.options))
+    if unknown:
+        accepted = ", ".join(f"{k}={v!r}" for k, v in info.options.items()) or "none"
+        raise ProblemError(f"set {name!r}: unknown option {unknown[0]!r}; accepted options: {accepted}")
+    resolved = dict(info.options)
+    for key, value in options.items():
+        resolved[key] = coerce_option(f"set {name!r}", key, value, info.options[key])
+    return resolved
+
+
+def get_set(name: str, **options) -> ProblemSet:
+    """Build the named set with ``options`` (unknown options or wrong types raise ``ProblemError``)."""
+    info = set_info(name)
+    resolved = resolve_options(name, options)
+    pset = info.module.build(**resolved)
+    pset.options = resolved
+    pset.meta.setdefault("description", info.description)
+    return pset
+
+
+def rng_for(name: str, options: Mapping[str, Any]) -> np.random.Generator:
+    """The set's random generator, seeded from its name and options (same on every machine)."""
+    key = json.dumps({"set": name, "options": dict(options)}, sort_keys=True, default=str)
+    seed = int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little")
+    return np.random.Generator(np.random.PCG64(seed))
+
+
+def box_inertia(mass: float, dims) -> np.ndarray:
+    """Inertia of a solid box about its centre, in its own axes: m/12 (b^2 + c^2, ...)."""
+    a, b, c = np.asarray(dims, dtype=float) ** 2
+    return mass / 12.0 * np.diag([b + c, a + c, a + b])
