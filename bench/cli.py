@@ -6,8 +6,8 @@ Bad input ends with one line on stderr and exit code 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-from typing import Callable
 
 import problems
 from problems import ProblemError
@@ -75,8 +75,11 @@ def add_list(sub) -> None:
     p.set_defaults(handler=cmd_list)
 
 
-# Each entry adds one subcommand; its handler returns the exit code.
-COMMANDS: list[Callable] = [add_list]
+# Each entry is "module:function"; the function adds one subcommand to the subparsers and sets its
+# ``handler`` (which returns the exit code). Modules are imported when the parser is built.
+COMMANDS: list[str] = [
+    "bench.cli:add_list",
+]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -91,8 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"ldbench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for add in COMMANDS:
-        add(sub)
+    for spec in COMMANDS:
+        module, _, func = spec.partition(":")
+        getattr(importlib.import_module(module), func)(sub)
     return parser
 
 
