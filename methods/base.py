@@ -38,6 +38,7 @@ class Status(str, enum.Enum):
 
 
 STATUSES = tuple(s.value for s in Status)
+_STATUS_VALUES = frozenset(STATUSES)
 
 CAPABILITIES = frozenset({
     "force_limits",        # honours lower/upper bounds on f
@@ -62,7 +63,10 @@ class Solution:
 
     def __post_init__(self) -> None:
         self.f = np.asarray(self.f, dtype=float)
-        self.status = Status(self.status).value
+        # A plain str that is already a status value needs no Enum lookup (the lookup costs ~0.5 µs, a
+        # tenth of a fast method's whole solve); anything else is validated and canonicalised.
+        if self.status.__class__ is not str or self.status not in _STATUS_VALUES:
+            self.status = Status(self.status).value
         if self.eps is not None:
             self.eps = np.asarray(self.eps, dtype=float)
 
@@ -70,6 +74,13 @@ class Solution:
     def failure(cls, status: str, message: str, **info) -> "Solution":
         """A solution without an answer (f is NaN)."""
         return cls(np.full(12, np.nan), status, None, message, dict(info))
+
+
+def _object_full(n: int, value: str) -> np.ndarray:
+    # np.full(n, "solved", dtype=object) converts the value per element (~50 ns each); this shares one str.
+    out = np.empty(n, dtype=object)
+    out[:] = value
+    return out
 
 
 @dataclass
@@ -88,9 +99,15 @@ class BatchSolution:
         n = self.f.shape[0]
         status = np.asarray(self.status, dtype=object)
         if status.ndim == 0:
-            status = np.full(n, status.item(), dtype=object)
-        self.status = np.array([Status(s).value for s in status], dtype=object)
-        self.message = np.full(n, "", dtype=object) if self.message is None else np.asarray(self.message, dtype=object)
+            self.status = _object_full(n, Status(status.item()).value)
+        else:
+            # Validate each distinct value once (a batch of thousands usually holds one or two statuses).
+            canonical = {s: Status(s).value for s in set(status.tolist())}
+            if all(type(s) is str for s in canonical):
+                self.status = status
+            else:
+                self.status = np.array([canonical[s] for s in status.tolist()], dtype=object)
+        self.message = _object_full(n, "") if self.message is None else np.asarray(self.message, dtype=object)
         if self.eps is not None:
             self.eps = np.asarray(self.eps, dtype=float)
 
@@ -158,6 +175,13 @@ class Method:
         default = self.parameters[key]
         accepted = self.parameter_types.get(key)
         if accepted is not None:
+            if isinstance(value, str) and type(default) in (bool, int, float):
+                # A string from the CLI or a config is read as the default's type first (c1="0.7" -> 0.7);
+                # a string that is not such a number stays a string if strings are accepted.
+                try:
+                    return coerce_value(value, default)
+                except ValueError:
+                    pass
             if isinstance(value, (list, tuple)) and np.ndarray in accepted:
                 value = np.asarray(value, dtype=float)
             if isinstance(value, accepted):
