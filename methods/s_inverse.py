@@ -23,12 +23,14 @@ The proposed and example-1 choices use their closed forms with the analytic inve
 Any other M builds S and solves it by LU. ``info`` carries ``cond_S`` (2-norm condition number) and
 ``det_MN`` (``det S = det(M N)``, eq. 11 with ``det L1 = 1``). The status is ``failed`` (f is NaN) when
 
-- ``cond(S) > COND_LIMIT = 1e-3 / machine eps`` (about 4.5e12): S is numerically singular; or
-- the answer's relative residual of ``L f = Y`` (DESIGN section 5) exceeds ``RESIDUAL_LIMIT = 1e-9``.
-  As S approaches singularity f grows like ``cond(S) |Y|``, and rounding alone then leaves a residual of
-  about ``10 * machine eps * cond(S)``: on the ``m-singular`` sweep ``M(s) = (1 - s) M_proposed + s [I I]``
-  this rule fails from cond(S) of about 1e5-1e6 on, long before the LU factorisation breaks down. (An
-  instance whose data round exactly, like the static beam, can stay accurate, and solved, further.)
+- ``cond(S) > COND_LIMIT = RESIDUAL_LIMIT / (10 * machine eps)`` (about 4.5e5): S is numerically
+  singular for the accuracy the suite asks of an answer. As S approaches singularity f grows like
+  ``cond(S) |Y|`` and rounding leaves a relative residual of about ``10 * machine eps * cond(S)``
+  (measured on the ``m-singular`` sweep ``M(s) = (1 - s) M_proposed + s [I I]``), so beyond this bound no
+  answer can be trusted to 1e-9, even where one instance's data happen to round exactly; the verdict
+  then depends on cond(S) alone and is monotone along a sweep; or
+- the answer's relative residual of ``L f = Y`` (DESIGN section 5) exceeds ``RESIDUAL_LIMIT = 1e-9``
+  (a badly scaled S can fail this below the bound).
 
 So a ``solved`` answer always meets ``L f = Y`` to 1e-9, and ``failed`` says why, naming det(M N).
 """
@@ -43,8 +45,8 @@ import numpy as np
 from .base import BatchSolution, Method, MethodError, Solution
 
 M_CHOICES = ("proposed", "example1", "pinv", "instance")
-COND_LIMIT = 1e-3 / np.finfo(float).eps
 RESIDUAL_LIMIT = 1e-9
+COND_LIMIT = RESIDUAL_LIMIT / (10 * np.finfo(float).eps)
 
 _ZERO_EPS = np.zeros(6)
 _ZERO_EPS.setflags(write=False)

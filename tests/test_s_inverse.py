@@ -222,3 +222,17 @@ def test_batch_kernels_match_the_matrix_formulas():
     want1 = np.concatenate([np.einsum("nij,nj->ni", Linv1, s.Y - np.einsum("nij,j->ni", s.L2, epsT[:, 0])),
                             np.broadcast_to(epsT.T, (50, 6))], axis=1)
     np.testing.assert_allclose(example1_closed_form_batch(s, epsT), want1, atol=1e-12 * np.abs(want1).max())
+
+
+def test_breakdown_along_m_singular_is_monotone_and_set_by_cond_S():
+    """Once S is too ill-conditioned for a 1e-9 answer the verdict is failed and stays failed along the sweep."""
+    s = problems.get_set("m-singular")
+    m = methods.get("s-inverse[M=instance]")
+    for name, idx in s.trajectories():
+        sols = [m.solve(s[int(i)]) for i in idx]
+        statuses = [sol.status for sol in sols]
+        first = statuses.index("failed")
+        assert set(statuses[first:]) == {"failed"}, name
+        assert set(statuses[:first]) == {"solved"}, name
+        assert sols[first].info["cond_S"] > COND_LIMIT or "residual" in sols[first].message
+        assert all(sol.info["cond_S"] <= COND_LIMIT for sol in sols[:first])
