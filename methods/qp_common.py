@@ -1,0 +1,362 @@
+"""The QP minimum-norm load distribution shared by ``qp-cvxpy``, ``qp-osqp`` and ``qp-qpsolvers``.
+
+One formulation for all three stacks::
+
+    minimise    1/2 f^T diag(w) f
+    subject to  L f = Y                                          (eqs. 3, 6)
+                lower <= f <= upper
+                -tau_max_i <= bias_i + J_i^T f_i <= tau_max_i    (eq. 1; instances with arms, torque_limits=True)
+
+``w`` follows the shared weights rule (``methods.weights``); with no limit active the optimum is the
+weighted minimum-norm solution ``f = W^-1 L^T (L W^-1 L^T)^-1 Y`` of ``pinv-weighted``.
+
+Every row of the inequalities is written ``g_lower <= G f <= g_upper`` with ``G = [I_12; C]`` and
+``C = blockdiag(J1^T, J2^T)``, ``g = [lower, upper]`` for the first 12 rows and ``-tau_max - bias``,
+``tau_max - bias`` for the joint rows (``+-inf`` where a row has no limit).
+
+Status mapping (``conclude``): a backend's own status is first mapped to an ``Outcome``; an "optimal"
+answer is then checked (primal residual and limit violations, with the thresholds of the metrics) and
+becomes ``solved`` only if it passes; a claim of infeasibility, or a failure the backend does not explain,
+becomes ``infeasible`` only when a phase-one LP confirms that no f meets the limits; everything else
+(early stops, reduced accuracy, numerical errors) is ``failed``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+import problems
+
+from .base import Method, MethodError, Solution, Status
+from .weights import check_weights, resolve_weights
+
+# Acceptance of an "optimal" answer: the thresholds of the metrics (DESIGN section 5), so that a QP
+# method's "solved" always means "honest": scaled residual <= 1e-6 and every limit met to
+# 1e-6 (absolute) + 1e-6 x the bound.
+ACCEPT_RESIDUAL = 1e-6
+ACCEPT_ABS = 1e-6
+ACCEPT_REL = 1e-6
+# A phase-one LP certifies infeasibility when the smallest achievable scaled violation exceeds this.
+INFEASIBLE_MARGIN = 1e-9
+
+FALLBACKS = ("none", "least-violation")
+COMMON_PARAMETERS: dict[str, Any] = {
+    "weights": "instance",
+    "length": 1.0,
+    "torque_limits": True,
+    "fallback": "none",
+}
+
+
+# ----------------------------------------------------------------------------------------------------
+# The formulation
+
+@dataclass(frozen=True, eq=False)
+class QPForm:
+    """The QP of one instance (module docstring): cost weights ``w`` (12,), ``L`` (6, 12), ``Y`` (6,),
+    and the inequality rows ``g_lower <= G f <= g_upper`` (m = 12 + joint rows)."""
+
+    w: np.ndarray
+    L: np.ndarray
+    Y: np.ndarray
+    G: np.ndarray
+    g_lower: np.ndarray
+    g_upper: np.ndarray
+    n_joint: int
+
+    @property
+    def lower(self) -> np.ndarray:
+        return self.g_lower[:12]
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self.g_upper[:12]
+
+    @property
+    def C(self) -> np.ndarray:
+        """The joint-torque rows ``blockdiag(J1^T, J2^T)`` (n_joint, 12)."""
+        return self.G[12:]
+
+    @property
+    def c_lower(self) -> np.ndarray:
+        return self.g_lower[12:]
+
+    @property
+    def c_upper(self) -> np.ndarray:
+        return self.g_upper[12:]
+
+    @property
+    def limited(self) -> np.ndarray:
+        """Rows with at least one finite limit."""
+        return np.isfinite(self.g_lower) | np.isfinite(self.g_upper)
+
+    @property
+    def has_limits(self) -> bool:
+        return bool(self.limited.any())
+
+    @property
+    def scale(self) -> np.ndarray:
+        """Per row, the largest finite |limit| (1 where that is 0 or the row is unlimited): the unit in
+        which a violation of the row is measured."""
+        lo = np.where(np.isfinite(self.g_lower), np.abs(self.g_lower), 0.0)
+        hi = np.where(np.isfinite(self.g_upper), np.abs(self.g_upper), 0.0)
+        s = np.maximum(lo, hi)
+        return np.where(s > 0, s, 1.0)
+
+    def shape_key(self) -> tuple:
+        """What a prepared solver depends on: the joint-row count and which limits are finite."""
+        return (self.n_joint, tuple(np.isfinite(self.g_lower)), tuple(np.isfinite(self.g_upper)))
+
+    def cost(self, f) -> float:
+        f = np.asarray(f, dtype=float)
+        return 0.5 * float(f @ (self.w * f))
+
+    def residual(self, f) -> float:
+        """The metrics' scaled residual of ``L f = Y``: force and torque parts, each over max(1, |Y_part|)."""
+        r = np.abs(self.L @ f - self.Y)
+        return max(r[:3].max() / max(1.0, np.abs(self.Y[:3]).max()),
+                   r[3:].max() / max(1.0, np.abs(self.Y[3:]).max()))
+
+    def excess(self, f) -> np.ndarray:
+        """Signed excess of every row over its limits: G f - clip(G f, g_lower, g_upper) (m,)."""
+        g = self.G @ f
+        return g - np.clip(g, self.g_lower, self.g_upper)
+
+    def violation(self, f) -> float:
+        """Largest excess over a limit in units of the acceptance tolerance 1e-6 + 1e-6 |bound|
+        (<= 1 means within limits as the metrics count it)."""
+        e = self.excess(f)
+        bound = np.abs(np.where(e > 0, self.g_upper, self.g_lower))
+        bound = np.where(np.isfinite(bound), bound, 0.0)
+        return float((np.abs(e) / (ACCEPT_ABS + ACCEPT_REL * bound)).max(initial=0.0))
+
+    def min_norm(self) -> np.ndarray:
+        """The weighted minimum-norm solution of L f = Y (no limits): W^-1 L^T (L W^-1 L^T)^-1 Y."""
+        wi = 1.0 / self.w
+        LW = self.L * wi
+        return wi * (self.L.T @ np.linalg.solve(LW @ self.L.T, self.Y))
+
+
+def joint_rows(p: problems.LoadProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``C = blockdiag(J1^T, J2^T)``, ``-tau_max - bias``, ``tau_max - bias`` of an instance with arms (eq. 1)."""
+    a = p.arms
+    n1, n2 = a.dofs
+    C = np.zeros((n1 + n2, 12))
+    C[:n1, :6] = a.J1.T
+    C[n1:, 6:] = a.J2.T
+    tau = np.concatenate([a.tau_max1, a.tau_max2])
+    bias = np.concatenate([a.bias1, a.bias2])
+    return C, -tau - bias, tau - bias
+
+
+def formulate(p: problems.LoadProblem, weights="instance", length: float = 1.0,
+              torque_limits: bool = True) -> QPForm:
+    """The QP of instance ``p`` (module docstring); joint rows only with arms and ``torque_limits``."""
+    w = resolve_weights(weights, length, p)
+    G = np.eye(12)
+    lo, hi = np.array(p.lower), np.array(p.upper)
+    n_joint = 0
+    if torque_limits and p.arms is not None:
+        C, c_lo, c_hi = joint_rows(p)
+        G = np.vstack([G, C])
+        lo, hi = np.concatenate([lo, c_lo]), np.concatenate([hi, c_hi])
+        n_joint = C.shape[0]
+    return QPForm(w=np.array(w, dtype=float), L=np.array(p.L), Y=np.array(p.Y), G=G,
+                  g_lower=lo, g_upper=hi, n_joint=n_joint)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Infeasibility: the phase-one LP and the least-violation wrench
+
+def phase_one(form: QPForm) -> float:
+    """The smallest achievable scaled violation ``t* = min max_j excess_j / scale_j`` over L f = Y.
+
+    Solved as the LP ``min t  s.t.  L f = Y,  G_j f - scale_j t <= g_upper_j,
+    -G_j f - scale_j t <= -g_lower_j,  t >= 0`` with HiGHS (scipy). ``t* > INFEASIBLE_MARGIN`` certifies
+    that no f meets the limits. Returns NaN if the LP solver itself fails.
+    """
+    from scipy.optimize import linprog
+
+    s = form.scale
+    up, lo = np.isfinite(form.g_upper), np.isfinite(form.g_lower)
+    if not (up.any() or lo.any()):
+        return 0.0
+    A_ub = np.vstack([np.hstack([form.G[up], -s[up, None]]), np.hstack([-form.G[lo], -s[lo, None]])])
+    b_ub = np.concatenate([form.g_upper[up], -form.g_lower[lo]])
+    A_eq = np.hstack([form.L, np.zeros((6, 1))])
+    c = np.zeros(13)
+    c[-1] = 1.0
+    bounds = [(None, None)] * 12 + [(0.0, None)]
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=form.Y, bounds=bounds, method="highs")
+    if res.status != 0:
+        return math.nan
+    return float(res.x[-1])
+
+
+def _solve_dense_qp(form: QPForm, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
+    """The exact optimum of the QP with the given row limits (DAQP, dual active set); None if it fails."""
+    import daqp
+
+    H = np.ascontiguousarray(np.diag(form.w))
+    A = np.ascontiguousarray(np.vstack([form.G[12:], form.L]))
+    bu = np.concatenate([np.where(np.isfinite(upper), upper, 1e30), form.Y])
+    bl = np.concatenate([np.where(np.isfinite(lower), lower, -1e30), form.Y])
+    sense = np.zeros(bu.size, dtype=np.intc)
+    sense[-6:] = 5  # equality rows
+    x, _, exitflag, _ = daqp.solve(H, np.zeros(12), A, bu, bl, sense, primal_tol=1e-10)
+    return np.array(x) if exitflag >= 1 else None
+
+
+def least_violation_form(form: QPForm) -> tuple[np.ndarray, np.ndarray]:
+    """The least-violation wrench of a formulated instance and its row excess; see ``least_violation``."""
+    from scipy.optimize import lsq_linear
+
+    if not form.has_limits:
+        return form.min_norm(), np.zeros(form.G.shape[0])
+    f0 = form.min_norm()
+    N = null_space_of(form.L)
+    rows = form.limited
+    G, s = form.G[rows], form.scale[rows]
+    lo, hi = form.g_lower[rows], form.g_upper[rows]
+    # Stage 1: min_z,g || (G (f0 + N z) - g) / s ||^2 with g inside the limits (bounded least squares);
+    # a row pinned by lower == upper has g fixed there instead of a variable.
+    free = lo < hi
+    A = np.hstack([(G @ N) / s[:, None], -np.diag(1.0 / s)[:, free]])
+    b = (np.where(free, 0.0, lo) - G @ f0) / s
+    lb = np.concatenate([np.full(6, -np.inf), lo[free]])
+    ub = np.concatenate([np.full(6, np.inf), hi[free]])
+    res = lsq_linear(A, b, bounds=(lb, ub), method="bvls", tol=1e-12, lsq_solver="exact")
+    f1 = f0 + N @ res.x[:6]
+    excess = form.excess(f1)
+    excess[np.abs(excess) <= 1e-12 * form.scale] = 0.0  # rounding of a feasible row
+    if not np.any(excess):
+        best = _solve_dense_qp(form, form.g_lower, form.g_upper)
+        return (f1, excess) if best is None else (best, form.excess(best))
+    # Stage 2: the excess e* is unique; among all f with G f - e* inside the limits take the weighted
+    # minimum norm (limits widened by 1e-12 of their scale so that rounding cannot make the set empty).
+    slack = 1e-12 * form.scale
+    best = _solve_dense_qp(form, form.g_lower + excess - slack, form.g_upper + excess + slack)
+    if best is None:
+        return f1, excess
+    return best, form.excess(best)
+
+
+def least_violation(p: problems.LoadProblem, weights="instance", length: float = 1.0,
+                    torque_limits: bool = True) -> np.ndarray:
+    """The minimum-violation wrench f (12,) of instance ``p``: the fallback answer of an infeasible instance.
+
+    Definition. Every limit row j (force bound, wrist-torque bound, joint-torque limit) has the excess
+    ``e_j(f) = G_j f - clip(G_j f, lower_j, upper_j)`` and the scale ``s_j`` = its largest finite |limit|
+    (1 if that is 0). Among all f with ``L f = Y`` the excess vector that minimises ``sum_j (e_j / s_j)^2``
+    is unique (strictly convex in e over a convex set); call it e*. The answer is the unique f with
+    ``L f = Y`` and ``lower_j + e*_j <= G_j f <= upper_j + e*_j`` of least ``1/2 f^T diag(w) f``
+    (weights as in ``methods.weights``). On a feasible instance e* = 0 and the answer is the QP optimum.
+
+    Computed in two stages: a bounded least-squares problem (scipy ``lsq_linear``, BVLS) in the null-space
+    coordinates of L for e*, then the weighted minimum-norm QP over the shifted limits with DAQP
+    (limits widened by 1e-12 of their scale against rounding; should DAQP fail there, the stage-1
+    minimiser, which has the same excess, is returned).
+    """
+    return least_violation_form(formulate(p, weights, length, torque_limits))[0]
+
+
+def null_space_of(L: np.ndarray) -> np.ndarray:
+    """A (12, 6) basis of the null space of ``L = [L1 L2]``: ``[-inv(L1) L2; I]``, from L's blocks."""
+    L1, L2 = L[:, :6], L[:, 6:]
+    # inv(L1) = [[I, 0], [-B, I]] where L1 = [[I, 0], [B, I]].
+    inv_L1 = np.eye(6)
+    inv_L1[3:, :3] = -L1[3:, :3]
+    return np.vstack([-inv_L1 @ L2, np.eye(6)])
+
+
+# ----------------------------------------------------------------------------------------------------
+# Status mapping
+
+class Outcome(enum.Enum):
+    """A backend's own status, mapped before the answer is checked."""
+
+    OPTIMAL = "optimal"        # the backend reports an optimal point
+    INFEASIBLE = "infeasible"  # the backend claims that the constraints are inconsistent
+    UNKNOWN = "unknown"        # the backend gives up without saying why
+    INACCURATE = "inaccurate"  # the backend stopped with an answer of reduced accuracy
+    LIMIT = "limit"            # an iteration or time limit stopped it
+    ERROR = "error"            # numerical trouble, non-convexity, unboundedness, an exception
+
+
+def conclude(form: QPForm, outcome: Outcome, x, raw_status: str, *, fallback: str = "none",
+             info: dict | None = None) -> Solution:
+    """The honest ``Solution`` for a backend's outcome (module docstring).
+
+    ``x`` is the backend's primal answer (or None); ``raw_status`` its own status text, kept in
+    ``info["solver_status"]``. ``solved`` needs an optimal outcome whose x passes the residual and limit
+    checks; ``infeasible`` needs a phase-one LP to confirm; with ``fallback="least-violation"`` an
+    infeasible answer carries the least-violation wrench.
+    """
+    info = dict(info or {})
+    info["solver_status"] = str(raw_status)
+    x = None if x is None else np.asarray(x, dtype=float).reshape(-1)
+    have_x = x is not None and x.shape == (12,) and bool(np.isfinite(x).all())
+    if outcome is Outcome.OPTIMAL:
+        if not have_x:
+            return Solution.failure(Status.FAILED.value, f"solver reported {raw_status} without a finite answer", **info)
+        residual, violation = form.residual(x), form.violation(x)
+        info.update(residual=residual, violation=violation)
+        if residual > ACCEPT_RESIDUAL:
+            return Solution(x, Status.FAILED.value, None,
+                            f"solver reported {raw_status} but the residual of L f = Y is {residual:.3g} > {ACCEPT_RESIDUAL:g}", info)
+        if violation > 1.0:
+            return Solution(x, Status.FAILED.value, None,
+                            f"solver reported {raw_status} but f exceeds a limit by {violation:.3g} x the tolerance "
+                            f"({ACCEPT_ABS:g} + {ACCEPT_REL:g} |bound|)", info)
+        return Solution(x, Status.SOLVED.value, None, "", info)
+    if outcome in (Outcome.INFEASIBLE, Outcome.UNKNOWN):
+        margin = phase_one(form)
+        info["phase_one"] = margin
+        if margin > INFEASIBLE_MARGIN:
+            f = np.full(12, np.nan)
+            message = f"solver reported {raw_status}; phase-one LP: least scaled violation {margin:.3g}"
+            if fallback == "least-violation":
+                f = least_violation_form(form)[0]
+                message += "; f is the least-violation wrench"
+            return Solution(f, Status.INFEASIBLE.value, None, message, info)
+        detail = "the LP failed" if math.isnan(margin) else f"a phase-one LP finds the limits feasible (t = {margin:.3g})"
+        return Solution(x if have_x else np.full(12, np.nan), Status.FAILED.value, None,
+                        f"solver reported {raw_status}, but {detail}", info)
+    return Solution(x if have_x else np.full(12, np.nan), Status.FAILED.value, None,
+                    f"solver stopped: {raw_status} ({outcome.value})", info)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The common part of the three method classes
+
+class QPMethod(Method):
+    """Parameters, checks and helpers shared by the QP families (not registered itself)."""
+
+    parameter_types: ClassVar = {"weights": (str, np.ndarray)}
+
+    def __init__(self, **params: Any) -> None:
+        super().__init__(**params)
+        self._prepared: dict[tuple, Any] = {}  # solver objects per problem shape, built on first use
+
+    def __getstate__(self) -> dict:
+        # Solver objects do not pickle (process executors); they are rebuilt on first use.
+        state = self.__dict__.copy()
+        state["_prepared"] = {}
+        return state
+
+    def check_parameters(self) -> None:
+        check_weights(self.name, self.params["weights"], self.params["length"])
+        if self.params["fallback"] not in FALLBACKS:
+            raise MethodError(f"{self.name}: parameter fallback={self.params['fallback']!r} is unknown; "
+                              f"accepted: {', '.join(FALLBACKS)}")
+
+    def formulate(self, p: problems.LoadProblem) -> QPForm:
+        return formulate(p, self.params["weights"], self.params["length"], self.params["torque_limits"])
+
+    def conclude(self, form: QPForm, outcome: Outcome, x, raw_status: str, info: dict | None = None) -> Solution:
+        return conclude(form, outcome, x, raw_status, fallback=self.params["fallback"], info=info)

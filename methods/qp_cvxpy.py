@@ -1,0 +1,186 @@
+"""``qp-cvxpy``: the QP of ``methods.qp_common`` modelled in cvxpy.
+
+The problem is built once per problem shape (which limits are finite, how many joint rows) as a
+DPP-parametrised cvxpy problem: L, Y, the square roots of the weights, the finite limits and the joint
+rows are ``cvxpy.Parameter``s, so a new instance only sets parameter values and cvxpy reuses its
+compiled parameter-to-solver-data map. ``info`` separates cvxpy's compile time (``compile_time``) from the
+solver's own time (``solver_time``).
+
+``solver`` is any QP-capable solver cvxpy has installed; each runs with the accuracy settings in
+``SOLVER_SETTINGS`` (settings() reports them).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+import problems
+
+from .base import MethodError, Solution
+from .qp_common import COMMON_PARAMETERS, Outcome, QPForm, QPMethod
+
+SOLVER_GRID = ("CLARABEL", "OSQP", "PIQP", "PROXQP", "DAQP", "HIGHS", "SCS")
+
+# Accuracy settings per cvxpy solver (passed as solver options), chosen so that each meets 1e-6 N /
+# 1e-6 N·m of the reference optimum on the random set or is reported as failed. The iteration limit of
+# HiGHS bounds its QP solver, which otherwise can run for minutes on badly scaled instances.
+SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
+    "CLARABEL": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "tol_ktratio": 1e-10},
+    "OSQP": {"eps_abs": 1e-6, "eps_rel": 1e-6, "polishing": True, "max_iter": 10000},
+    "PIQP": {"eps_abs": 1e-10, "eps_rel": 1e-12, "check_duality_gap": True, "eps_duality_gap_abs": 1e-10,
+             "eps_duality_gap_rel": 1e-12},
+    "PROXQP": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    # The cost is positive definite; without eps_prox = 0 cvxpy picks DAQP's proximal mode (1e-5) whenever
+    # its Cholesky test fails on badly scaled weights, and that answers up to 0.7 N off the optimum.
+    "DAQP": {"primal_tol": 1e-9, "eps_prox": 0.0},
+    "HIGHS": {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9, "qp_regularization_value": 0.0,
+              "qp_iteration_limit": 10000},
+    "SCS": {"eps_abs": 1e-11, "eps_rel": 1e-11, "max_iters": 200000},
+}
+
+
+def qp_capable_solvers() -> list[str]:
+    """Installed cvxpy solvers that accept this QP: QP solvers and conic solvers with second-order cones."""
+    import cvxpy as cp
+    from cvxpy.reductions.solvers import defines
+
+    out = []
+    for name in cp.installed_solvers():
+        if name in defines.QP_SOLVERS:
+            out.append(name)
+        elif name in defines.SOLVER_MAP_CONIC and cp.SOC in defines.SOLVER_MAP_CONIC[name].SUPPORTED_CONSTRAINTS:
+            out.append(name)
+    return out
+
+
+def _outcome(status: str) -> Outcome:
+    import cvxpy.settings as cp
+
+    return {
+        cp.OPTIMAL: Outcome.OPTIMAL,
+        cp.OPTIMAL_INACCURATE: Outcome.INACCURATE,
+        cp.INFEASIBLE: Outcome.INFEASIBLE,
+        cp.INFEASIBLE_OR_UNBOUNDED: Outcome.INFEASIBLE,  # unboundedness is impossible with diag(w) > 0
+        cp.INFEASIBLE_INACCURATE: Outcome.INACCURATE,
+        cp.USER_LIMIT: Outcome.LIMIT,
+    }.get(status, Outcome.ERROR)
+
+
+class _Model:
+    """The DPP problem for one shape: finite lower/upper bounds and joint rows fixed, numbers parametrised."""
+
+    def __init__(self, form: QPForm) -> None:
+        import cvxpy as cp
+
+        self.lo_idx = np.flatnonzero(np.isfinite(form.g_lower))
+        self.hi_idx = np.flatnonzero(np.isfinite(form.g_upper))
+        self.f = f = cp.Variable(12, name="f")
+        self.sqrt_w = cp.Parameter(12, nonneg=True, name="sqrt_w")
+        self.L = cp.Parameter((6, 12), name="L")
+        self.Y = cp.Parameter(6, name="Y")
+        constraints = [self.L @ f == self.Y]
+        self.C = cp.Parameter(form.C.shape, name="C") if form.n_joint else None
+        rows = f if self.C is None else cp.hstack([f, self.C @ f])
+        self.lo = cp.Parameter(self.lo_idx.size, name="lower") if self.lo_idx.size else None
+        self.hi = cp.Parameter(self.hi_idx.size, name="upper") if self.hi_idx.size else None
+        if self.lo is not None:
+            constraints.append(rows[self.lo_idx] >= self.lo)
+        if self.hi is not None:
+            constraints.append(rows[self.hi_idx] <= self.hi)
+        self.problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(cp.multiply(self.sqrt_w, f))), constraints)
+        if not self.problem.is_dpp():  # pragma: no cover - a modelling error, not a runtime condition
+            raise MethodError("qp-cvxpy: the parametrised QP is not DPP")
+
+    def set(self, form: QPForm) -> None:
+        self.sqrt_w.value = np.sqrt(form.w)
+        self.L.value = form.L
+        self.Y.value = form.Y
+        if self.C is not None:
+            self.C.value = form.C
+        if self.lo is not None:
+            self.lo.value = form.g_lower[self.lo_idx]
+        if self.hi is not None:
+            self.hi.value = form.g_upper[self.hi_idx]
+
+
+class QPCvxpy(QPMethod):
+    name = "qp-cvxpy"
+    summary = ("QP min-norm with force/joint-torque limits, DPP-parametrised in cvxpy; solver in "
+               + ", ".join(SOLVER_GRID))
+    parameters = {**COMMON_PARAMETERS, "solver": "CLARABEL"}
+    capabilities = frozenset({"force_limits", "torque_limits", "weights", "infeasibility"})
+    requires = ("cvxpy",)
+
+    def check_parameters(self) -> None:
+        super().check_parameters()
+        solver = str(self.params["solver"]).upper()
+        accepted = qp_capable_solvers()
+        if solver not in accepted:
+            raise MethodError(f"{self.name}: parameter solver={self.params['solver']!r} is not a QP-capable "
+                              f"solver installed for cvxpy; installed: {', '.join(accepted)}")
+        self.params["solver"] = solver
+
+    def solver_options(self) -> dict[str, Any]:
+        return dict(SOLVER_SETTINGS.get(self.params["solver"], {}))
+
+    @classmethod
+    def solver_versions(cls) -> dict[str, str]:
+        from importlib.metadata import PackageNotFoundError, version
+
+        out = super().solver_versions()
+        for dist in ("clarabel", "osqp", "piqp", "proxsuite", "daqp", "highspy", "scs"):
+            try:
+                out[dist] = version(dist)
+            except PackageNotFoundError:
+                pass
+        return out
+
+    def settings(self) -> dict[str, Any]:
+        out = super().settings()
+        out.update({f"{self.params['solver']}.{k}": v for k, v in self.solver_options().items()})
+        return out
+
+    def _model(self, form: QPForm) -> _Model:
+        key = form.shape_key()
+        model = self._prepared.get(key)
+        if model is None:
+            model = self._prepared[key] = _Model(form)
+        return model
+
+    def prepare(self, p: problems.LoadProblem) -> None:
+        """Build and compile the problem for p's shape (the first solve compiles; later ones reuse it)."""
+        form = self.formulate(p)
+        model = self._model(form)
+        if model.problem.compilation_time is None:
+            model.set(form)
+            self._run(model)
+
+    def _run(self, model: _Model):
+        import cvxpy as cp
+
+        try:
+            model.problem.solve(solver=self.params["solver"], warm_start=False, **self.solver_options())
+        except cp.error.SolverError as exc:
+            return None, f"SolverError: {exc}"
+        return model.f.value, model.problem.status
+
+    def solve(self, p: problems.LoadProblem) -> Solution:
+        form = self.formulate(p)
+        model = self._model(form)
+        model.set(form)
+        start = time.perf_counter()
+        x, status = self._run(model)
+        total = time.perf_counter() - start
+        stats = model.problem.solver_stats
+        info = {"cvxpy_time": total, "compile_time": model.problem.compilation_time,
+                "solver_time": getattr(stats, "solve_time", None), "iterations": getattr(stats, "num_iters", None)}
+        info = {k: float(v) for k, v in info.items() if v is not None}
+        if x is None and status.startswith("SolverError"):
+            return self.conclude(form, Outcome.ERROR, None, status, info)
+        return self.conclude(form, _outcome(status), x, status, info)
+
+
+METHODS = [QPCvxpy]
