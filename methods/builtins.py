@@ -2,4 +2,11 @@
 ``Method`` subclasses. Add a new family's module here."""
 
 MODULES: tuple[str, ...] = (
+    "s_inverse",
+    "pinv",
+    "gradient_projection",
+    "qp_cvxpy",
+    "qp_osqp",
+    "qp_qpsolvers",
+    "s_inverse_qp",
 )

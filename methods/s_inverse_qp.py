@@ -1,0 +1,208 @@
+"""``s-inverse-qp``: the exact limit-aware load distribution, solved in the paper's eps-space.
+
+Every wrench that gives the object its motion is ``f = Phi Y + Psi eps`` (eq. 14); with the proposed M
+(eqs. 20, 22) ``Phi = [c1 inv(L1); c2 inv(L2)]`` and ``Psi = [-inv(L1); inv(L2)]``. The six components of
+eps are exactly the freedom left once the motion is fixed, so the minimum-norm distribution under the
+bounds on f and (with arms, ``torque_limits=True``) the joint-torque limits
+``-tau_max_i <= bias_i + J_i^T f_i <= tau_max_i`` (eq. 1) is a QP in eps with six unknowns and no equality
+constraints::
+
+    minimise 1/2 (Phi Y + Psi eps)^T W (Phi Y + Psi eps)   subject to the limits, as rows in eps.
+
+It is solved exactly by a dual active-set method (Goldfarb-Idnani) compiled with numba
+(``methods._eps_qp``). ``L f = Y`` holds to rounding by construction (``L Phi = I``, ``L Psi = 0``). The
+optimal f does not depend on c1, which only moves the particular solution ``Phi Y`` and therefore eps.
+Along a trajectory each solve starts from the previous active set (``reset`` forgets it); the answer is
+recomputed from the final active set alone, so a warm start changes the work, not the answer.
+
+Statuses: ``solved`` at the optimum; ``infeasible`` when the method certifies that no f meets the limits
+(f is NaN, or the least-violation wrench of ``methods.qp_common`` with ``fallback="least-violation"``);
+``failed`` if the iteration cap is reached (not seen on any built-in set).
+"""
+
+from __future__ import annotations
+
+import operator
+import time
+
+import numpy as np
+
+import problems
+
+from . import _eps_qp as kernels
+from .base import BatchSolution, Method, MethodError, Solution
+from .weights import check_weights, resolve_weights, resolve_weights_batch
+
+FALLBACKS = ("none", "least-violation")
+_SOLVED = "solved"
+_STATUS_LABELS = np.array(["solved", "infeasible", "failed", "failed"], dtype=object)
+_FAILURE_MESSAGES = {
+    kernels.ITERATION_LIMIT: "dual active-set method stopped at its iteration cap",
+    kernels.NOT_CONVEX: "Psi^T W Psi is not positive definite (weights must be > 0)",
+}
+_INFEASIBLE_MESSAGE = ("certified infeasible: a violated limit admits neither a primal step nor a bounded "
+                       "dual step (no f with L f = Y meets the limits)")
+
+
+_arms_of = operator.attrgetter("arms")
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+# A LoadProblem stores its arrays as read-only, C-contiguous float64 copies (problems.instance), so the
+# box kernel always sees one argument signature. Calling that signature's compiled entry point directly
+# skips numba's per-call type resolution, which costs about as much as the whole solve at this size.
+_box_entry = None
+
+
+def _box_kernel():
+    global _box_entry
+    if _box_entry is None:
+        state = np.zeros(kernels.STATE_SIZE, dtype=np.int64)
+        z3, z6, w = _frozen(np.zeros(3)), _frozen(np.zeros(6)), _frozen(np.ones(12))
+        lo, hi = _frozen(np.full(12, -np.inf)), _frozen(np.full(12, np.inf))
+        args = (z3, z3, z6, lo, hi, w, 0.5, state, np.empty(12), np.empty(6))
+        kernels.solve_box(*args)
+        from numba import typeof
+
+        try:
+            _box_entry = kernels.solve_box.overloads[tuple(typeof(a) for a in args)].entry_point
+        except (AttributeError, KeyError):  # another numba layout of its dispatcher: take the normal path
+            _box_entry = kernels.solve_box
+    return _box_entry
+
+
+_compile_seconds: float | None = None
+
+
+def warm_up() -> float:
+    """Load (or compile, the first time: numba ``cache=True``) every kernel; returns the seconds that the
+    first warm-up of this process took (later calls do nothing and return the same number)."""
+    global _compile_seconds
+    if _compile_seconds is not None:
+        return _compile_seconds
+    t0 = time.perf_counter()
+    p = problems.LoadProblem(mass=1.0, inertia=np.eye(3) * 0.1, r1=[0.1, 0, 0], r2=[-0.1, 0, 0],
+                             lower=np.full(12, -100.0), upper=np.full(12, 100.0))
+    arms = problems.Arms(J1=np.eye(6), J2=np.eye(6), bias1=np.zeros(6), bias2=np.zeros(6),
+                         tau_max1=np.full(6, 100.0), tau_max2=np.full(6, 100.0))
+    method = SInverseQP()
+    method.solve(p)
+    method.solve(p.replace(arms=arms))
+    pset = problems.ProblemSet("warm-up", [p])
+    method.solve_batch(pset)
+    method.solve_batch(problems.ProblemSet("warm-up", [p.replace(arms=arms)]))
+    _compile_seconds = time.perf_counter() - t0
+    return _compile_seconds
+
+
+class SInverseQP(Method):
+    name = "s-inverse-qp"
+    summary = "exact limit-aware QP in the paper's eps-space (eq. 14): 6 unknowns, dual active set, numba"
+    parameters = {"c1": 0.5, "weights": "instance", "length": 1.0, "torque_limits": True, "fallback": "none"}
+    parameter_types = {"weights": (str, np.ndarray)}
+    capabilities = frozenset({"force_limits", "torque_limits", "weights", "warm_start", "batch", "infeasibility"})
+    requires = ("numba",)
+
+    def check_parameters(self) -> None:
+        c1 = self.params["c1"]
+        if not 0.0 <= c1 <= 1.0:
+            raise MethodError(f"s-inverse-qp: parameter c1={c1!r} breaks eq. 21 of the paper "
+                              f"(c1 + c2 = 1 with 0 <= c1, c2 <= 1, so 0 <= c1 <= 1)")
+        check_weights(self.name, self.params["weights"], self.params["length"])
+        if self.params["fallback"] not in FALLBACKS:
+            raise MethodError(f"s-inverse-qp: parameter fallback={self.params['fallback']!r} is unknown; "
+                              f"accepted: {', '.join(FALLBACKS)}")
+        weights = self.params["weights"]
+        self._weights = None if isinstance(weights, str) and weights == "instance" else \
+            _frozen(resolve_weights(weights, self.params["length"], None))
+        self._c1 = float(c1)
+        self._torque = bool(self.params["torque_limits"])
+        self._state = np.zeros(kernels.STATE_SIZE, dtype=np.int64)
+
+    def reset(self) -> None:
+        self._state[0] = 0
+
+    def prepare(self, p: problems.LoadProblem) -> None:
+        warm_up()
+
+    def solve(self, p: problems.LoadProblem) -> Solution:
+        f = np.empty(12)
+        eps = np.empty(6)
+        w = p.weights if self._weights is None else self._weights
+        arms = p.arms
+        if arms is not None and self._torque:
+            code = kernels.solve_arms(p.r1, p.r2, p.Y, p.lower, p.upper, w, self._c1, arms.J1, arms.J2,
+                                      arms.bias1, arms.bias2, arms.tau_max1, arms.tau_max2, self._state, f, eps)
+        elif isinstance(p, problems.LoadProblem):
+            code = (_box_entry or _box_kernel())(p.r1, p.r2, p.Y, p.lower, p.upper, w, self._c1, self._state, f, eps)
+        else:
+            code = kernels.solve_box(p.r1, p.r2, p.Y, p.lower, p.upper, w, self._c1, self._state, f, eps)
+        if code & 3 == kernels.SOLVED:
+            return Solution(f, _SOLVED, eps, "", {"iterations": code >> 2})
+        return self._unsolved(p, code & 3, code >> 2)
+
+    def _unsolved(self, p: problems.LoadProblem, status: int, iterations: int) -> Solution:
+        if status == kernels.INFEASIBLE:
+            if self.params["fallback"] == "least-violation":
+                return Solution(self._least_violation(p), "infeasible", None,
+                                _INFEASIBLE_MESSAGE + "; f is the least-violation wrench", {"iterations": iterations})
+            return Solution.failure("infeasible", _INFEASIBLE_MESSAGE, iterations=iterations)
+        return Solution.failure("failed", _FAILURE_MESSAGES[status], iterations=iterations)
+
+    def _least_violation(self, p: problems.LoadProblem) -> np.ndarray:
+        from .qp_common import least_violation
+
+        return least_violation(p, self.params["weights"], self.params["length"], self._torque)
+
+    def solve_batch(self, ps: problems.ProblemSet) -> BatchSolution:
+        n = len(ps)
+        if n == 0:
+            return BatchSolution(np.zeros((0, 12)), np.zeros(0, dtype=object))
+        with_arms = self._torque and any(map(_arms_of, ps.problems))
+        if with_arms:
+            try:
+                arrays = [ps.arm_array(k) for k in ("J1", "J2", "bias1", "bias2", "tau_max1", "tau_max2")]
+            except problems.ProblemError:  # arms missing on some instances or of several shapes
+                return super().solve_batch(ps)
+        names = ps.names
+        starts = np.ones(n, dtype=np.bool_)
+        starts[1:] = names[1:] != names[:-1]  # a new trajectory forgets the warm start
+        if self._weights is None:
+            w = ps.weights
+        else:
+            w = resolve_weights_batch(self.params["weights"], self.params["length"], ps)
+            w.setflags(write=False)  # the same argument types as ps.weights: one compiled signature
+        c1 = np.full(n, self._c1)
+        f = np.empty((n, 12))
+        eps = np.empty((n, 6))
+        status = np.empty(n, dtype=np.int64)
+        iterations = np.empty(n, dtype=np.int64)
+        if with_arms:
+            kernels.solve_arms_batch(ps.r1, ps.r2, ps.Y, ps.lower, ps.upper, w, c1, *arrays, starts,
+                                     f, eps, status, iterations)
+        else:
+            kernels.solve_box_batch(ps.r1, ps.r2, ps.Y, ps.lower, ps.upper, w, c1, starts, f, eps, status, iterations)
+        info = {"iterations": iterations}
+        unsolved = status != kernels.SOLVED
+        if not unsolved.any():
+            return BatchSolution(f, _SOLVED, eps, None, info)
+        f[unsolved] = np.nan
+        eps[unsolved] = np.nan
+        message = np.empty(n, dtype=object)
+        message[:] = ""
+        message[status == kernels.INFEASIBLE] = _INFEASIBLE_MESSAGE
+        for code, text in _FAILURE_MESSAGES.items():
+            message[status == code] = text
+        if self.params["fallback"] == "least-violation":
+            for i in np.flatnonzero(status == kernels.INFEASIBLE):
+                f[i] = self._least_violation(ps[int(i)])
+                message[i] = _INFEASIBLE_MESSAGE + "; f is the least-violation wrench"
+        return BatchSolution(f, _STATUS_LABELS[status], eps, message, info)
+
+
+METHODS = [SInverseQP]
