@@ -31,7 +31,7 @@ import numpy as np
 import problems
 
 # Bump when anything that changes the stored numbers changes.
-CODE_VERSION = "2"
+CODE_VERSION = "3"
 
 # Tolerances of the certificate; every residual is relative (see check_kkt for the scales).
 PRIMAL_TOL = 1e-9          # residual of L f = Y and excess over every limit
@@ -225,9 +225,17 @@ def phase_one(p: problems.LoadProblem, torque_limits: bool = True) -> float:
 
 
 def weighted_min_norm(w: np.ndarray, L: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """``W^-1 L^T (L W^-1 L^T)^-1 Y``, the optimum without limits."""
-    wi = 1.0 / w
-    return wi * (L.T @ np.linalg.solve((L * wi) @ L.T, Y))
+    """``W^-1 L^T (L W^-1 L^T)^-1 Y``, the optimum without limits.
+
+    Computed as the minimum-norm least-squares solution of ``(L W^-1/2) x = Y`` (SVD, not the normal
+    equations, whose condition number is cond(L)^2: about 1e8 for the 100 m lever arms) with one step of
+    iterative refinement, then ``f = W^-1/2 x``.
+    """
+    s = 1.0 / np.sqrt(w)
+    A = L * s
+    x = np.linalg.lstsq(A, Y, rcond=None)[0]
+    x = x + np.linalg.lstsq(A, Y - A @ x, rcond=None)[0]
+    return s * x
 
 
 # ----------------------------------------------------------------------------------------------------

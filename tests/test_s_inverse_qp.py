@@ -123,10 +123,11 @@ def test_agrees_with_the_reference_on_every_set(name):
         check_solved_honestly(p, each[int(i)])
 
 
-def test_long_lever_arms_beat_the_reference():
-    """lever-arm has no limits, so its reference is the closed-form weighted minimum norm (a 6 x 6 solve of
-    L W^-1 L^T); at an 80 m lever arm that is off by 2.4e-9 N·m, while s-inverse-qp stays within 1e-10 of
-    the exact optimum (this pins the arbitration above)."""
+def test_long_lever_arms_match_the_exact_optimum():
+    """lever-arm has no limits, so its reference is the closed-form weighted minimum norm. Solved through the
+    normal equations (cond(L)^2 ~ 1e8 at 100 m) it was off by 2.4e-9 N·m at 80 m and failed its own KKT
+    check at 50 m and 100 m; the reference now uses a minimum-norm least-squares solve with refinement.
+    Both it and s-inverse-qp stay within 1e-10 of the optimum computed in rational arithmetic."""
     ps = problems.get_set("lever-arm")
     ref = R.get_reference(ps)
     m = SInverseQP()
@@ -138,7 +139,8 @@ def test_long_lever_arms_beat_the_reference():
         worst_ref = max(worst_ref, *si_distance(p, ref.f[i], exact))
         worst_ours = max(worst_ours, *si_distance(p, m.solve(p).f, exact))
     assert worst_ours <= 1e-10
-    assert worst_ours < worst_ref
+    assert worst_ref <= 1e-10
+    assert ref.optimal.all()
 
 
 # --- the exact QP backends ----------------------------------------------------------------------------
