@@ -9,6 +9,8 @@ import argparse
 import importlib
 import sys
 
+import numpy as np
+
 import problems
 from problems import ProblemError
 
@@ -43,12 +45,18 @@ def _list_sets() -> str:
     return _table(rows, ["set", "size", "default", "options", "description"])
 
 
+def _show_default(value) -> str:
+    if isinstance(value, np.ndarray):
+        return f"zeros{value.shape}" if not value.any() else f"array{value.shape}".replace(" ", "")
+    return repr(value)
+
+
 def _list_methods() -> str:
     import methods
 
     rows = []
     for name, entry in methods.registry.discover().items():
-        params = ", ".join(f"{k}={v!r}" for k, v in entry.parameters.items()) or "-"
+        params = ", ".join(f"{k}={_show_default(v)}" for k, v in entry.parameters.items()) or "-"
         caps = ", ".join(sorted(entry.capabilities)) or "-"
         state = "available" if entry.available else f"unavailable: {entry.reason}"
         rows.append([name, params, caps, state, entry.summary])
@@ -79,6 +87,12 @@ def add_list(sub) -> None:
 # ``handler`` (which returns the exit code). Modules are imported when the parser is built.
 COMMANDS: list[str] = [
     "bench.cli:add_list",
+    "bench.contract:add_cli",
+    "bench.scaffold:add_cli",
+    "bench.run_cli:add_cli",
+    "bench.report:add_cli",
+    "bench.compare:add_cli",
+    "bench.speed:add_cli",
 ]
 
 

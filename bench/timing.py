@@ -1,0 +1,209 @@
+"""Calibrated timing of one method configuration on one problem set (DESIGN section 6).
+
+``time_method(method, pset, sample=256, rounds=5)`` is the whole procedure:
+
+1. a deterministic sample of up to ``sample`` instances: evenly spaced over the set, or, for a trajectory
+   set, a contiguous window in the middle of each trajectory (so that warm starts see the set's own time
+   step), the windows' sizes proportional to the trajectories' lengths;
+2. ``prepare`` on the first sampled instance, untimed by the solve clock, its own time is ``prepare_us``;
+3. one warm-up pass over the sample, then ``rounds`` passes with the garbage collector off, each ``solve``
+   call timed alone with ``time.perf_counter_ns``; ``reset`` is called outside the timed region before
+   every instance of a non-trajectory set and at the start of every trajectory window;
+4. per instance the median over rounds; ``solve_us`` is the median over instances, ``solve_us_p95`` the
+   95th percentile;
+5. ``batch_ns``: the median over ``rounds`` of one ``solve_batch`` call over the whole set divided by its
+   size, measured for methods with the capability ``batch`` (for the others ``solve_batch`` is a loop over
+   ``solve`` and would only repeat ``solve_us`` at a much higher cost; NaN).
+
+The clock's own overhead (the median of back-to-back ``perf_counter_ns`` pairs) is measured and recorded
+as ``timer_ns``; it is *not* subtracted from the reported times (it is tens of nanoseconds, well below the
+resolution that matters for a solve).
+"""
+
+from __future__ import annotations
+
+import gc
+import signal
+import threading
+import time
+import traceback
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import problems
+
+DEFAULT_SAMPLE = 256
+DEFAULT_ROUNDS = 5
+
+
+@dataclass
+class TimingResult:
+    """The timing of one (set, method configuration); times in µs except ``batch_ns`` and ``timer_ns``."""
+
+    set: str
+    method_key: str
+    sample: int
+    rounds: int
+    solve_us: float
+    solve_us_p95: float
+    solve_us_min: float
+    prepare_us: float
+    batch_ns: float
+    timer_ns: float
+    status: str = "ok"       # "ok", "error" (a solve raised; message has the traceback), "timeout", "skipped"
+    message: str = ""
+    indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    per_instance_ns: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    round_ns: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (rounds, sample): every timed call
+
+    def samples(self) -> dict[str, np.ndarray]:
+        """Every timed call as columns ``instance, round, solve_ns`` (empty unless the status is ok)."""
+        rounds, count = self.round_ns.shape
+        return {"instance": np.tile(self.indices[:count], rounds).astype(np.int64),
+                "round": np.repeat(np.arange(rounds), count).astype(np.int64),
+                "solve_ns": self.round_ns.reshape(-1).astype(float)}
+
+    def row(self) -> dict:
+        """The scalar fields, as one row of ``timings.parquet``."""
+        return {k: getattr(self, k) for k in ("set", "method_key", "sample", "rounds", "solve_us", "solve_us_p95",
+                                              "solve_us_min", "prepare_us", "batch_ns", "timer_ns", "status",
+                                              "message")}
+
+
+@contextmanager
+def gc_off():
+    """The garbage collector disabled for the block (restored as it was). No collection is forced first: a
+    full collection of the run's heap costs more than the timed loop of a fast method."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def timer_overhead_ns(pairs: int = 2000) -> float:
+    """Median cost of one ``perf_counter_ns`` pair, the floor of every timed call."""
+    clock = time.perf_counter_ns
+    samples = np.empty(pairs)
+    for i in range(pairs):
+        t0 = clock()
+        t1 = clock()
+        samples[i] = t1 - t0
+    return float(np.median(samples))
+
+
+def sample_windows(pset: problems.ProblemSet, sample: int) -> list[np.ndarray]:
+    """The sampled instance indices as runs solved in order with ``reset`` before each run.
+
+    Non-trajectory sets: up to ``sample`` evenly spaced instances, each its own run. Trajectory sets: one
+    contiguous window per trajectory, centred, sizes proportional to the trajectory lengths.
+    """
+    if sample < 1:
+        raise ValueError(f"sample: {sample!r} breaks the rule sample >= 1")
+    n = len(pset)
+    if n == 0:
+        return []
+    if not pset.is_trajectory:
+        idx = np.unique(np.linspace(0, n - 1, min(sample, n)).round().astype(int))
+        return [np.array([i]) for i in idx]
+    runs = []
+    for _, idx in pset.trajectories():
+        k = max(1, int(round(sample * len(idx) / n)))
+        k = min(k, len(idx))
+        start = (len(idx) - k) // 2
+        runs.append(idx[start:start + k])
+    return runs
+
+
+class _Overrun(BaseException):
+    """SIGALRM during a timed call that exceeded the time limit."""
+
+
+def _on_alarm(signum, frame):  # pragma: no cover - timing dependent
+    raise _Overrun()
+
+
+def time_method(method, pset: problems.ProblemSet, sample: int = DEFAULT_SAMPLE, rounds: int = DEFAULT_ROUNDS,
+                batch: bool = True, time_limit: float | None = None) -> TimingResult:
+    """Time ``method`` on ``pset`` by the procedure of the module docstring. A solve that raises ends the
+    measurement with ``status="error"`` and the traceback in ``message`` (times NaN). With ``time_limit``
+    (seconds, in the main thread only) a call that runs longer is interrupted by SIGALRM (armed outside the
+    timed region) and the measurement ends with ``status="timeout"``; ``solve_batch`` gets the limit times
+    the set's size."""
+    if rounds < 1:
+        raise ValueError(f"rounds: {rounds!r} breaks the rule rounds >= 1")
+    runs = sample_windows(pset, sample)
+    indices = np.concatenate(runs) if runs else np.zeros(0, dtype=int)
+    count = len(indices)
+    timer = timer_overhead_ns()
+    nan = float("nan")
+    result = TimingResult(pset.name, method.key, count, rounds, nan, nan, nan, nan, nan, timer, indices=indices)
+    if count == 0:
+        return result
+    instances = [[pset[int(i)] for i in run] for run in runs]
+    clock = time.perf_counter_ns
+    alarm = time_limit is not None and threading.current_thread() is threading.main_thread()
+    limit = float(time_limit) if alarm else 0.0
+    arm = signal.setitimer if alarm else (lambda which, seconds: None)
+    previous = signal.signal(signal.SIGALRM, _on_alarm) if alarm else None
+    try:
+        t0 = clock()
+        method.prepare(instances[0][0])
+        result.prepare_us = (clock() - t0) / 1e3
+        times = np.empty((rounds, count))
+        with gc_off():
+            for r in range(-1, rounds):  # round -1 is the warm-up pass
+                k = 0
+                for run in instances:
+                    method.reset()
+                    for p in run:
+                        arm(signal.ITIMER_REAL, limit)
+                        t0 = clock()
+                        method.solve(p)
+                        t1 = clock()
+                        arm(signal.ITIMER_REAL, 0.0)
+                        if r >= 0:
+                            times[r, k] = t1 - t0
+                        k += 1
+        per_instance = np.median(times, axis=0)
+        result.per_instance_ns = per_instance
+        result.round_ns = times
+        result.solve_us = float(np.median(per_instance)) / 1e3
+        result.solve_us_p95 = float(np.percentile(per_instance, 95)) / 1e3
+        result.solve_us_min = float(per_instance.min()) / 1e3
+        if batch and "batch" in getattr(method, "capabilities", ()):
+            arm(signal.ITIMER_REAL, limit * len(pset))
+            result.batch_ns = _batch_ns(method, pset, rounds)
+            arm(signal.ITIMER_REAL, 0.0)
+    except _Overrun:
+        result.status = "timeout"
+        result.message = f"a timed call ran longer than the time limit of {time_limit:g} s and was interrupted"
+        result.solve_us = result.solve_us_p95 = result.solve_us_min = result.batch_ns = nan
+    except Exception:  # noqa: BLE001 - a method that raises is a result, not a crash of the harness
+        result.status = "error"
+        result.message = traceback.format_exc()
+    finally:
+        if alarm:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, previous)
+        method.reset()
+    return result
+
+
+def _batch_ns(method, pset: problems.ProblemSet, rounds: int) -> float:
+    """Median over rounds of one ``solve_batch`` over the whole set, per instance (ns)."""
+    clock = time.perf_counter_ns
+    method.reset()
+    method.solve_batch(pset)  # warm-up (also builds the set's cached stacked arrays)
+    totals = []
+    with gc_off():
+        for _ in range(rounds):
+            method.reset()
+            t0 = clock()
+            method.solve_batch(pset)
+            totals.append(clock() - t0)
+    return float(np.median(totals)) / len(pset)
