@@ -66,7 +66,21 @@ def test_significance_is_judged_against_the_noise_of_both_runs():
 
 
 def test_timing_noise_from_the_runs_spread(runs):
+    """The noise is the spread of the per-round medians (timing_samples.parquet) relative to their median."""
     run = report.load_run(runs[0])
+    assert run.timing_samples is not None and not run.timing_samples.empty
+    noise = compare.timing_noise(run)
+    per_round = run.timing_samples.groupby(["set", "method_key", "round"])["solve_ns"].median()
+    g = per_round.groupby(["set", "method_key"])
+    expected = ((g.max() - g.min()) / g.median()).clip(lower=compare.NOISE_FLOOR)
+    pd.testing.assert_series_equal(noise.sort_index(), expected.sort_index(), check_names=False)
+    assert (noise >= compare.NOISE_FLOOR).all()
+
+
+def test_timing_noise_falls_back_to_the_timing_table(runs):
+    """Without per-round samples the noise is (solve_us - solve_us_min) / solve_us."""
+    run = report.load_run(runs[0])
+    run.timing_samples = None
     noise = compare.timing_noise(run)
     t = run.timings.set_index(["set", "method_key"])
     expected = ((t["solve_us"] - t["solve_us_min"]) / t["solve_us"]).clip(lower=compare.NOISE_FLOOR)

@@ -128,11 +128,8 @@ def test_entry_point_methods_are_discovered_listed_and_checked(tmp_path):
 
 
 def readme_section(heading: str) -> str:
-    if not README.is_file():
-        pytest.skip("README.md not found")
     match = re.search(rf"^## {re.escape(heading)}\n(.*?)(?=^## |\Z)", README.read_text(), re.M | re.S)
-    if not match:
-        pytest.skip(f"README.md has no section '## {heading}' yet")
+    assert match, f"README.md has no section '## {heading}'"
     return match.group(1)
 
 

@@ -215,15 +215,11 @@ def test_list_methods_shows_name_parameters_capabilities_and_status(capsys):
 
 
 def readme_block(heading: str, language: str) -> str:
-    if not README.is_file():
-        pytest.skip("README.md not found")
     text = README.read_text()
     match = re.search(rf"^## {re.escape(heading)}\n(.*?)(?=^## |\Z)", text, re.M | re.S)
-    if not match:
-        pytest.skip(f"README.md has no section '## {heading}' yet")
+    assert match, f"README.md has no section '## {heading}'"
     block = re.search(rf"```{language}\n(.*?)```", match.group(1), re.S)
-    if not block:
-        pytest.skip(f"README.md section '## {heading}' has no {language} block")
+    assert block, f"README.md section '## {heading}' has no {language} block"
     return block.group(1)
 
 
