@@ -2,7 +2,9 @@
 
 ``evaluate(pset, solutions, reference=None, method=None)`` returns one row per instance with every column
 of ``METRIC_COLUMNS``, computed with array operations over the whole set (no Python loop per instance).
-Force and torque parts are always reported apart (never N and N·m in one norm).
+Force and torque parts are always reported apart (never N and N·m in one norm). Instances written in
+another length unit (``extra["length_unit"]``, the ``units`` set) are graded in SI: the instance and the
+answer are mapped back first (``problems.sets.units.in_si``, ``to_si``), so every column is in N and N·m.
 
 Columns beyond the design table:
 
@@ -21,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 import problems
+from problems.sets import units as units_set
 from methods.base import BatchSolution, Solution
 
 FORCE = np.array([0, 1, 2, 6, 7, 8])
@@ -148,6 +151,15 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     out: dict[str, np.ndarray] = {}
     if n == 0:
         return {c: np.zeros(0, dtype=t) for c, t in METRIC_COLUMNS.items()}
+
+    # Instances written in another length unit (the `units` set) are graded in SI, so that every column is
+    # in N and N·m and the residual's floor max(1, |Y|) means 1 N / 1 N·m on every instance.
+    length_unit = units_set.length_units(pset)
+    if length_unit is not None:
+        pset, f = units_set.in_si(pset), units_set.to_si(f, length_unit)
+        if reference is not None:
+            ref = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
+            reference = ReferenceArrays(ref.verdict, units_set.to_si(ref.f, length_unit), ref.cost)
 
     L1, L2, Y = pset.L1, pset.L2, pset.Y
     w1 = np.einsum("nij,nj->ni", L1, f[:, :6])  # L1 f1: arm 1's wrench at the CoM

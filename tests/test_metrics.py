@@ -6,6 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 import problems
 from bench import invariance, metrics
+import methods
 from methods import BatchSolution, Method, Solution
 
 BEAM = problems.get_set("beam")
@@ -277,3 +278,22 @@ def test_prescribed_inputs_follow_the_transforms():
     rot = invariance.rotate_world(p)
     B = invariance._block_rotation(invariance.ROTATION)
     np.testing.assert_allclose(rot.extra["M"] @ (B @ f), eps, rtol=1e-10, atol=1e-10)
+
+
+def test_instances_in_millimetres_are_graded_in_si():
+    """The `units` set writes the same instances in SI and in mm; the metrics map both to SI, so a
+    unit-invariant method gets the same row twice, and round-off on a mm instance is no `lie`."""
+    from bench.metrics import evaluate
+    from bench.reference import get_reference
+
+    s = problems.get_set("units")
+    ref = get_reference(s)
+    for spec in ("s-inverse", "pinv", "s-inverse-qp"):
+        m = methods.get(spec)
+        rows = evaluate(s, m.solve_batch(s), ref, m)
+        assert not rows["lie"].any(), spec
+        if spec == "pinv":
+            continue  # the Euclidean norm of a mm instance is another norm: another answer
+        si, mm = rows[s.families == "SI"].reset_index(), rows[s.families == "mm"].reset_index()
+        for col in ("internal_force", "internal_torque", "share1", "cost", "viol_force", "viol_torque"):
+            np.testing.assert_allclose(mm[col], si[col], rtol=1e-9, atol=1e-9, err_msg=f"{spec} {col}")

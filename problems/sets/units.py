@@ -89,6 +89,28 @@ def express_in(p: LoadProblem, length_unit: float, **labels) -> LoadProblem:
     )
 
 
+def length_units(ps: ProblemSet) -> np.ndarray | None:
+    """Each instance's ``extra["length_unit"]`` (metres per unit), or None when every instance is in SI."""
+    if not len(ps) or not all("length_unit" in p.extra for p in ps):
+        return None
+    units = ps.extra_array("length_unit").astype(float).reshape(len(ps))
+    return None if (units == 1.0).all() else units
+
+
+def in_si(ps: ProblemSet) -> ProblemSet:
+    """The set with every instance written in another length unit converted back to SI (labels kept).
+
+    The inverse of ``express_in``: an instance in ``length_unit`` metres is that unit's numbers read as SI
+    and written in units of ``1 / length_unit``.
+    """
+    units = length_units(ps)
+    if units is None:
+        return ps
+    problems = [p if u == 1.0 else express_in(p, 1.0 / u, extra={**p.extra, "length_unit": np.array(1.0)})
+                for p, u in zip(ps, units)]
+    return ProblemSet(ps.name, problems, ps.options, ps.meta)
+
+
 def build(count: int) -> ProblemSet:
     if count < 0:
         raise ProblemError(f"set {NAME!r}: option count={count!r} breaks the rule count >= 0")
