@@ -687,6 +687,40 @@ def section_summary(ctx: Context) -> Section | None:
     return Section("summary", "Summary per set", blocks) if any_rows else None
 
 
+SPEED_BASELINE = "s-inverse-qp"
+
+
+def speed_table(timings: pd.DataFrame, baseline: str = SPEED_BASELINE) -> pd.DataFrame:
+    """Per method configuration of one set: solve median and p95 (µs), batch (ns per instance), and the
+    ratios of solve and batch time to ``baseline``'s (NaN where either is missing)."""
+    t = timings.set_index("method_key")[["solve_us", "solve_us_p95", "batch_ns"]].astype(float)
+    base = t.loc[baseline] if baseline in t.index else pd.Series({"solve_us": np.nan, "batch_ns": np.nan})
+    t["solve_ratio"] = t["solve_us"] / base["solve_us"]
+    t["batch_ratio"] = t["batch_ns"] / base["batch_ns"]
+    return t.sort_values("solve_us")
+
+
+def section_speed(ctx: Context) -> Section | None:
+    """The speed table of every set where the suite's own solver ran, as ratios to it."""
+    blocks: list = [Para(
+        f"Per-call `solve` time (median and p95 over the timed instances) and one `solve_batch` over the whole "
+        f"set per instance, measured side by side in this run, and each as a ratio to `{SPEED_BASELINE}` (the "
+        "suite's own exact limit-aware solver); below 1 is faster. Methods without a vectorised batch show –. "
+        "`ldbench speed` measures the same on the whole of `random`.")]
+    for name in ctx.run.sets:
+        t = ctx.timings(name)
+        if t is None or t.empty or SPEED_BASELINE not in set(t["method_key"]):
+            continue
+        table = speed_table(t)
+        rows = [[code(k), fmt(r.solve_us), fmt(r.solve_us_p95), fmt(r.batch_ns), fmt(r.solve_ratio), fmt(r.batch_ratio)]
+                for k, r in table.iterrows()]
+        blocks.append(Heading(f"Set {name}"))
+        blocks.append(Table(["method", "solve median (µs)", "solve p95 (µs)", "batch (ns/instance)",
+                             f"solve / {SPEED_BASELINE}", f"batch / {SPEED_BASELINE}"], rows,
+                            [False, True, True, True, True, True]))
+    return Section("speed", "Speed", blocks) if len(blocks) > 1 else None
+
+
 def _profile_panel(data: ProfileData, title: str, xlabel: str) -> figs.Panel:
     finite = data.ratios[np.isfinite(data.ratios)]
     top = max(2.0, float(finite.max()) * 1.5) if finite.size else 2.0
@@ -1124,7 +1158,7 @@ def section_notes(ctx: Context) -> Section | None:
 
 
 SECTIONS: list[Callable[[Context], Section | None]] = [
-    section_provenance, section_summary, section_profiles, section_sweeps, section_trajectories,
+    section_provenance, section_summary, section_speed, section_profiles, section_sweeps, section_trajectories,
     section_sharing, section_invariance, section_validation, section_notes,
 ]
 

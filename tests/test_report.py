@@ -26,7 +26,7 @@ rounds = 2
 [invariance]
 sample = 2
 [[matrix]]
-methods = ["s-inverse[c1=0,0.5]", "pinv", "qp-osqp"]
+methods = ["s-inverse[c1=0,0.5]", "pinv", "qp-osqp", "s-inverse-qp"]
 [[matrix]]
 sets = ["m-singular"]
 methods = ["s-inverse[M=instance]"]
@@ -121,7 +121,7 @@ def test_report_is_deterministic(run_dir, tmp_path):
 # --- the sections ---------------------------------------------------------------------------------------
 
 def test_sections_present_for_the_data_of_the_run(markdown):
-    for title in ("Provenance", "Summary per set", "Performance profiles", "Singularity and stress sweeps",
+    for title in ("Provenance", "Summary per set", "Speed", "Performance profiles", "Singularity and stress sweeps",
                   "Trajectories", "Load sharing", "Invariance", "Physical validation", "Notes"):
         _section(markdown, title)
 
@@ -299,3 +299,15 @@ def test_decimate_keeps_spikes():
     y[4321] = 7.0
     xd, yd = figures.decimate(x, y, max_points=200)
     assert len(xd) <= 220 and yd.max() == 7.0 and 4321.0 in xd
+
+
+def test_speed_section_gives_ratios_to_the_suites_own_solver(markdown, loaded):
+    text = _section(markdown, "Speed")
+    block = text.split("### Set random", 1)[1].split("###", 1)[0]
+    rows = {(c := _cells(line))[0].strip("`"): c for line in block.splitlines() if line.startswith("| `")}
+    assert set(rows) == set(loaded.timings[loaded.timings["set"] == "random"]["method_key"])
+    assert rows["s-inverse-qp"][4] == "1.00"
+    t = loaded.timings[loaded.timings["set"] == "random"].set_index("method_key")
+    ratio = t.loc["qp-osqp", "solve_us"] / t.loc["s-inverse-qp", "solve_us"]
+    assert rows["qp-osqp"][4] == report.fmt(ratio)
+    assert rows["qp-osqp"][5] == "–"  # no vectorised batch
