@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import enum
 import importlib
+import importlib.metadata
 import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Mapping, Sequence
@@ -153,6 +154,9 @@ class Method:
     parameter_types: ClassVar[Mapping[str, tuple[type, ...]]] = {}
     capabilities: ClassVar[frozenset[str]] = frozenset()
     requires: ClassVar[tuple[str, ...]] = ()
+    # Distributions (pip names) of backends the method reaches through another library; their installed
+    # versions are part of solver_versions().
+    solver_distributions: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, **params: Any) -> None:
         unknown = sorted(set(params) - set(self.parameters))
@@ -212,7 +216,8 @@ class Method:
 
     @classmethod
     def solver_versions(cls) -> dict[str, str]:
-        """Versions of the libraries in ``requires`` (for provenance and ``method_hash``)."""
+        """Versions of the libraries in ``requires`` and of the installed ``solver_distributions`` (for
+        provenance and ``method_hash``)."""
         versions = {}
         for mod_name in cls.requires:
             try:
@@ -221,6 +226,11 @@ class Method:
                 versions[mod_name] = "missing"
                 continue
             versions[mod_name] = str(getattr(mod, "__version__", "unknown"))
+        for dist in cls.solver_distributions:
+            try:
+                versions[dist] = importlib.metadata.version(dist)
+            except importlib.metadata.PackageNotFoundError:
+                pass
         return versions
 
     def settings(self) -> dict[str, Any]:

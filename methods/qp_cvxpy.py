@@ -113,6 +113,7 @@ class QPCvxpy(QPMethod):
     parameters = {**COMMON_PARAMETERS, "solver": "CLARABEL"}
     capabilities = frozenset({"force_limits", "torque_limits", "weights", "infeasibility"})
     requires = ("cvxpy",)
+    solver_distributions = ("clarabel", "osqp", "piqp", "proxsuite", "daqp", "highspy", "scs")
 
     def check_parameters(self) -> None:
         super().check_parameters()
@@ -125,18 +126,6 @@ class QPCvxpy(QPMethod):
 
     def solver_options(self) -> dict[str, Any]:
         return dict(SOLVER_SETTINGS.get(self.params["solver"], {}))
-
-    @classmethod
-    def solver_versions(cls) -> dict[str, str]:
-        from importlib.metadata import PackageNotFoundError, version
-
-        out = super().solver_versions()
-        for dist in ("clarabel", "osqp", "piqp", "proxsuite", "daqp", "highspy", "scs"):
-            try:
-                out[dist] = version(dist)
-            except PackageNotFoundError:
-                pass
-        return out
 
     def settings(self) -> dict[str, Any]:
         out = super().settings()

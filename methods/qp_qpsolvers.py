@@ -105,6 +105,7 @@ class QPQpsolvers(QPMethod):
     parameters = {**COMMON_PARAMETERS, "solver": "daqp"}
     capabilities = frozenset({"force_limits", "torque_limits", "weights", "infeasibility"})
     requires = ("qpsolvers",)
+    solver_distributions = ("daqp", "quadprog", "proxsuite", "clarabel", "piqp", "osqp", "highspy", "scs")
 
     def check_parameters(self) -> None:
         super().check_parameters()
@@ -117,18 +118,6 @@ class QPQpsolvers(QPMethod):
 
     def backend_settings(self) -> dict[str, Any]:
         return dict(BACKEND_SETTINGS.get(self.params["solver"], {}))
-
-    @classmethod
-    def solver_versions(cls) -> dict[str, str]:
-        from importlib.metadata import PackageNotFoundError, version
-
-        out = super().solver_versions()
-        for dist in ("daqp", "quadprog", "proxsuite", "clarabel", "piqp", "osqp", "highspy", "scs"):
-            try:
-                out[dist] = version(dist)
-            except PackageNotFoundError:
-                pass
-        return out
 
     def settings(self) -> dict[str, Any]:
         out = super().settings()
