@@ -17,6 +17,8 @@ start from (and proxsuite must not be asked to warm start an object that has not
 
 from __future__ import annotations
 
+import os
+import sys
 import warnings
 from typing import Any
 
@@ -47,6 +49,29 @@ BACKEND_SETTINGS: dict[str, dict[str, Any]] = {
     "highs": {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9, "qp_regularization_value": 0.0,
               "qp_iteration_limit": 10000, "output_flag": False},
 }
+
+
+_HIGHS_BANNER_SHOWN = False
+
+
+def _swallow_highs_banner() -> None:
+    """HiGHS writes its banner to the process's stdout (file descriptor 1, below Python) the first time a
+    solver object is made, whatever its options; make that first object with fd 1 pointed at devnull."""
+    global _HIGHS_BANNER_SHOWN
+    if _HIGHS_BANNER_SHOWN:
+        return
+    import highspy
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    _HIGHS_BANNER_SHOWN = True
 
 
 def available_backends() -> list[str]:
@@ -128,6 +153,9 @@ class QPQpsolvers(QPMethod):
         """Nothing to build (qpsolvers makes a new backend object per call); imports the backend."""
         import qpsolvers  # noqa: F401 - the import cost stays out of the timed region
 
+        if self.params["solver"] == "highs":
+            _swallow_highs_banner()
+
     def _problem(self, form: QPForm):
         import qpsolvers
         import scipy.sparse as sp
@@ -161,6 +189,8 @@ class QPQpsolvers(QPMethod):
 
         form = self.formulate(p)
         solver = self.params["solver"]
+        if solver == "highs" and not _HIGHS_BANNER_SHOWN:  # solve without prepare (e.g. a fresh worker)
+            _swallow_highs_banner()
         problem = self._problem(form)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")

@@ -344,3 +344,14 @@ def test_settings_report_what_ran():
         assert {k.split(".", 1)[1]: v for k, v in got.items() if k.startswith(solver + ".")} == expected
     assert methods.get("qp-cvxpy").settings()["CLARABEL.tol_gap_rel"] == 1e-12
     assert set(methods.get("qp-qpsolvers").solver_versions()) >= {"qpsolvers", "daqp", "quadprog", "highspy"}
+
+
+def test_highs_banner_does_not_reach_stdout():
+    """HiGHS prints a banner on fd 1 when its first solver object is made; the method swallows it."""
+    import subprocess
+    import sys
+
+    code = ("import problems, methods; p = problems.get_set('beam')[0]; "
+            "print(methods.get('qp-qpsolvers[solver=highs]').solve(p).status)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "solved"
