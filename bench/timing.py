@@ -27,6 +27,7 @@ import signal
 import threading
 import time
 import traceback
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -155,7 +156,10 @@ def time_method(method, pset: problems.ProblemSet, sample: int = DEFAULT_SAMPLE,
         method.prepare(instances[0][0])
         result.prepare_us = (clock() - t0) / 1e3
         times = np.empty((rounds, count))
-        with gc_off():
+        # The accuracy phase already recorded each solve's warnings in its row; repeating them while timing
+        # would only print them again.
+        with gc_off(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
             for r in range(-1, rounds):  # round -1 is the warm-up pass
                 k = 0
                 for run in instances:
