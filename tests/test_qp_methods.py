@@ -26,16 +26,6 @@ def _quiet():
         yield
 
 
-@pytest.fixture(scope="module")
-def random_set():
-    return problems.get_set("random")
-
-
-@pytest.fixture(scope="module")
-def ref(random_set):
-    return R.get_reference(random_set)
-
-
 def distances(f, f_ref):
     d = np.abs(np.asarray(f) - f_ref)
     return max(d[0:3].max(), d[6:9].max()), max(d[3:6].max(), d[9:12].max())
@@ -159,25 +149,9 @@ def test_weight_monotonicity_property(j, factor, k):
     assert abs(b.f[j]) <= abs(a.f[j]) + 1e-9 * max(1.0, abs(a.f[j]))
 
 
-def arms_set(size=30, seed=1):
-    """Random boxes with synthetic arms (7 + 6 joints) whose limits bind at some joints."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for p in problems.get_set("random", size=size):
-        J1, J2 = rng.normal(0, 0.5, (6, 7)), rng.normal(0, 0.5, (6, 6))
-        b1, b2 = rng.normal(0, 5, 7), rng.normal(0, 5, 6)
-        f0 = R.weighted_min_norm(np.asarray(p.weights), np.asarray(p.L), np.asarray(p.Y))
-        t1, t2 = np.abs(b1 + J1.T @ f0[:6]), np.abs(b2 + J2.T @ f0[6:])
-        tight1, tight2 = rng.uniform(size=7) < 0.3, rng.uniform(size=6) < 0.3
-        arms = problems.Arms(J1, J2, b1, b2, np.maximum(np.where(tight1, 0.9, 5.0) * t1, 0.5),
-                             np.maximum(np.where(tight2, 0.9, 5.0) * t2, 0.5))
-        out.append(p.replace(arms=arms, lower=None, upper=None) if rng.uniform() < 0.3 else p.replace(arms=arms))
-    return problems.ProblemSet("arms-test", out)
-
-
 @pytest.fixture(scope="module")
-def arms():
-    s = arms_set()
+def arms(synthetic_arms_set):
+    s = synthetic_arms_set(30)
     return s, R.compute_reference(s)
 
 

@@ -24,16 +24,6 @@ def _quiet():
 
 
 @pytest.fixture(scope="module")
-def random_set():
-    return problems.get_set("random")
-
-
-@pytest.fixture(scope="module")
-def ref(random_set):
-    return R.get_reference(random_set)
-
-
-@pytest.fixture(scope="module")
 def hard(random_set, ref):
     """A feasible instance with three or more active bounds: one iteration cannot solve it."""
     return random_set[int(np.flatnonzero(ref.optimal & (ref.active_bounds.sum(axis=1) >= 3))[0])]

@@ -7,32 +7,6 @@ import problems
 from bench import reference as R
 
 
-@pytest.fixture(scope="module")
-def random_set():
-    return problems.get_set("random")
-
-
-@pytest.fixture(scope="module")
-def ref(random_set):
-    return R.get_reference(random_set)  # computed once, then read from the user cache
-
-
-def arms_set(size=40, seed=1):
-    """Random boxes with synthetic arms (7 + 6 joints) whose limits bind at some joints."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for p in problems.get_set("random", size=size):
-        J1, J2 = rng.normal(0, 0.5, (6, 7)), rng.normal(0, 0.5, (6, 6))
-        b1, b2 = rng.normal(0, 5, 7), rng.normal(0, 5, 6)
-        f0 = R.weighted_min_norm(np.asarray(p.weights), np.asarray(p.L), np.asarray(p.Y))
-        t1, t2 = np.abs(b1 + J1.T @ f0[:6]), np.abs(b2 + J2.T @ f0[6:])
-        tight1, tight2 = rng.uniform(size=7) < 0.3, rng.uniform(size=6) < 0.3
-        arms = problems.Arms(J1, J2, b1, b2, np.maximum(np.where(tight1, 0.9, 5.0) * t1, 0.5),
-                             np.maximum(np.where(tight2, 0.9, 5.0) * t2, 0.5))
-        out.append(p.replace(arms=arms, lower=None, upper=None) if rng.uniform() < 0.3 else p.replace(arms=arms))
-    return problems.ProblemSet("arms-test", out)
-
-
 def test_random_reference_is_certified(random_set, ref):
     assert len(ref) == len(random_set) == 2000
     assert set(ref.verdict) <= {"optimal", "infeasible"}  # nothing flagged on the default set
@@ -104,8 +78,8 @@ def test_instances_without_limits_get_the_closed_form():
         np.testing.assert_allclose(p.L @ f, p.Y, atol=1e-10)
 
 
-def test_joint_torque_limits_enter_the_reference():
-    s = arms_set()
+def test_joint_torque_limits_enter_the_reference(synthetic_arms_set):
+    s = synthetic_arms_set(40)
     ref = R.compute_reference(s)
     assert set(ref.verdict) <= {"optimal", "infeasible"}
     o = ref.optimal
