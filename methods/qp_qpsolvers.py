@@ -80,42 +80,40 @@ def available_backends() -> list[str]:
     return list(qpsolvers.available_solvers)
 
 
+# Backends whose status qpsolvers keeps in ``extras``: (extras key, attribute of it holding the status or
+# None, status name -> outcome). A name not listed is an error.
+_NAMED_STATUSES = {
+    "clarabel": ("status", None, {
+        "PrimalInfeasible": Outcome.INFEASIBLE,
+        "AlmostSolved": Outcome.INACCURATE, "AlmostPrimalInfeasible": Outcome.INACCURATE,
+        "AlmostDualInfeasible": Outcome.INACCURATE, "InsufficientProgress": Outcome.INACCURATE,
+        "MaxIterations": Outcome.LIMIT, "MaxTime": Outcome.LIMIT,
+    }),
+    "proxqp": ("info", "status", {
+        "PROXQP_PRIMAL_INFEASIBLE": Outcome.INFEASIBLE,
+        "PROXQP_MAX_ITER_REACHED": Outcome.LIMIT,
+        "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Outcome.INACCURATE,
+    }),
+    "piqp": ("info", "status", {
+        "PIQP_PRIMAL_INFEASIBLE": Outcome.INFEASIBLE,
+        "PIQP_MAX_ITER_REACHED": Outcome.LIMIT,
+    }),
+}
+
+
 def _outcome_from_extras(solver: str, solution) -> tuple[Outcome, str]:
     """The outcome of a backend that qpsolvers says it did not solve, from what qpsolvers keeps of it."""
     extras = solution.extras or {}
-    if solver == "clarabel" and "status" in extras:
-        status = str(extras["status"])
-        name = status.rsplit(".", 1)[-1]
-        if name in ("PrimalInfeasible",):
-            return Outcome.INFEASIBLE, status
-        if name in ("AlmostSolved", "AlmostPrimalInfeasible", "AlmostDualInfeasible", "InsufficientProgress"):
-            return Outcome.INACCURATE, status
-        if name in ("MaxIterations", "MaxTime"):
-            return Outcome.LIMIT, status
-        return Outcome.ERROR, status
+    if solver in _NAMED_STATUSES and _NAMED_STATUSES[solver][0] in extras:
+        key, attribute, outcomes = _NAMED_STATUSES[solver]
+        raw = extras[key] if attribute is None else getattr(extras[key], attribute)
+        status = str(raw)
+        return outcomes.get(status.rsplit(".", 1)[-1], Outcome.ERROR), status
     if solver == "osqp" and "info" in extras:
         from .qp_osqp import status_outcomes
 
         info = extras["info"]
         return status_outcomes().get(info.status_val, Outcome.ERROR), str(info.status)
-    if solver == "proxqp" and "info" in extras:
-        status = str(extras["info"].status)
-        name = status.rsplit(".", 1)[-1]
-        if name == "PROXQP_PRIMAL_INFEASIBLE":
-            return Outcome.INFEASIBLE, status
-        if name == "PROXQP_MAX_ITER_REACHED":
-            return Outcome.LIMIT, status
-        if name == "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE":
-            return Outcome.INACCURATE, status
-        return Outcome.ERROR, status
-    if solver == "piqp" and "info" in extras:
-        status = str(extras["info"].status)
-        name = status.rsplit(".", 1)[-1]
-        if name == "PIQP_PRIMAL_INFEASIBLE":
-            return Outcome.INFEASIBLE, status
-        if name == "PIQP_MAX_ITER_REACHED":
-            return Outcome.LIMIT, status
-        return Outcome.ERROR, status
     if solver == "quadprog":
         # With a positive definite cost, Goldfarb-Idnani stops without a solution only when the constraints
         # are inconsistent; qpsolvers swallows that ValueError ("... no solution") and warns on any other.
