@@ -117,7 +117,7 @@ def test_pinv_and_the_s_inverse_slip_on_every_palms_instance():
 # Largest distance (N and N·m, inf-norm) of a solved answer from the reference it is graded on, as the
 # method's settings allow (measured on these sets; docs/methods.md), and the share of feasible instances on
 # which it may give up ("failed"): none for the active-set methods, 1-2 % for the interior points (CLARABEL
-# ends AlmostSolved on 1 of 57 here, 1 of the 440 solvable instances of the default palms-random), up to
+# ends AlmostSolved on 1 of 57 here, on 0 or 1 of 441 in the default palms-random), up to
 # 25 % for the first-order backends (iteration limits on degenerate optima, most on dual-ur5-palms).
 AGREEMENT = {
     "qp-cvxpy": (1e-4, 0.02),                      # CLARABEL SOCP at 1e-10: up to 9.0e-5 N
