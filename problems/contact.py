@@ -60,6 +60,12 @@ def _error(message: str) -> ProblemError:
     return ProblemError(message)
 
 
+def _immutable(a: np.ndarray) -> np.ndarray:
+    """A read-only float copy over an immutable buffer (numpy refuses ``setflags(write=True)``)."""
+    a = np.asarray(a, dtype=float)
+    return np.frombuffer(a.tobytes(order="C"), dtype=float).reshape(a.shape)
+
+
 def _unit_vector(owner: str, name: str, value) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=float)
@@ -73,9 +79,7 @@ def _unit_vector(owner: str, name: str, value) -> np.ndarray:
     if abs(norm - 1.0) > _UNIT_TOL:
         raise _error(f"{owner}.{name}: {a.tolist()!r} has length {norm:.12g}; the rule is a unit vector "
                      f"(| |v| - 1 | <= {_UNIT_TOL:g})")
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
+    return _immutable(a)
 
 
 def _nonnegative(owner: str, name: str, value) -> float:
@@ -142,8 +146,7 @@ class Contact:
             t1 = axis
         set_(self, "axis_x", axis)
         frame = np.vstack([t1, np.cross(normal, t1), normal])
-        frame.setflags(write=False)
-        set_(self, "_frame", frame)
+        set_(self, "_frame", _immutable(frame))
 
     @property
     def is_point(self) -> bool:

@@ -23,6 +23,13 @@ DIAGNOSTIC_DIGITS = 10
 _DECIMAL = Context(prec=40)
 
 
+def log_point_count(start_exp: int, stop_exp: int, per_decade: int) -> int:
+    """How many points ``log_points`` gives, computed without making them."""
+    if per_decade < 1:
+        raise ProblemError(f"per_decade: {per_decade!r} breaks the rule per_decade >= 1")
+    return abs(stop_exp - start_exp) * per_decade + 1
+
+
 def log_points(start_exp: int, stop_exp: int, per_decade: int) -> np.ndarray:
     """``10 ** e`` for e from ``start_exp`` to ``stop_exp`` (inclusive) in steps of ``1 / per_decade``.
 

@@ -9,7 +9,7 @@ matter, and on which methods that ignore the arms (``s-inverse``, ``pinv``) viol
 
 from __future__ import annotations
 
-from .lift import DURATION, sample_times
+from .lift import DURATION, sample_count
 
 NAME = "dual-panda-heavy"
 DESCRIPTION = "dual-panda with a 12 kg box: the joint-torque limits bind in the reference optimum"
@@ -19,7 +19,7 @@ DEFAULT = True
 
 def count(rate: float, mass: float) -> int:
     """The number of instances ``build`` makes (the samples of the trajectory), without building the arms."""
-    return len(sample_times(rate, f"set {NAME!r}", DURATION))
+    return sample_count(rate, f"set {NAME!r}", DURATION)
 
 
 def build(rate: float, mass: float):

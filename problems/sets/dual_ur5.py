@@ -16,7 +16,7 @@ changes the box's mass (its size stays).
 
 from __future__ import annotations
 
-from .lift import DURATION, sample_times
+from .lift import DURATION, sample_count
 
 NAME = "dual-ur5"
 DESCRIPTION = "two UR5s lift and turn an 8 kg box (0.2 m, 30 deg, 2 s), joint torques and 150/28 N·m limits"
@@ -26,7 +26,7 @@ DEFAULT = True
 
 def count(rate: float, mass: float) -> int:
     """The number of instances ``build`` makes (the samples of the trajectory), without building the arms."""
-    return len(sample_times(rate, f"set {NAME!r}", DURATION))
+    return sample_count(rate, f"set {NAME!r}", DURATION)
 
 
 def build(rate: float, mass: float):
