@@ -23,11 +23,14 @@ stays up only if the arms squeeze it: at rest each flange must press with at lea
 from __future__ import annotations
 
 import numpy as np
+from typing import TYPE_CHECKING
 
-from .. import arms as arm_scenes
 from ..contact import Contact
 from ..instance import ProblemError, ProblemSet
 from .lift import DURATION, sample_times
+
+if TYPE_CHECKING:
+    from .. import arms as arm_scenes
 
 NAME = "dual-ur5-palms"
 DESCRIPTION = "two UR5s carry a 3 kg box pressed between their flat flanges (friction patches), joint-torque limits"
@@ -39,8 +42,9 @@ PATCH_TURN = np.deg2rad(15.0)  # the patch's x axis from the box's vertical, abo
 FLANGE_INTO_BOX = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # tool z -> +x, tool x -> -z
 
 
-def palms_scene(mass: float) -> arm_scenes.Scene:
+def palms_scene(mass: float) -> "arm_scenes.Scene":
     """The two UR5s with their flanges on the end faces of the box (module docstring)."""
+    from .. import arms as arm_scenes  # Pinocchio: only when the set is built, not when it is listed
     return arm_scenes.symmetric_scene(
         NAME, "ur5", base1=arm_scenes.pose(None, [-0.55, -arm_scenes.UR5_SHOULDER_OFFSET, 0.0]),
         box_centre=[0.0, 0.0, 0.25], mass=mass, dims=(0.3, 0.2, 0.2), grasp_rotation=FLANGE_INTO_BOX,
@@ -58,6 +62,8 @@ def build(rate: float, mass: float, mu: float) -> ProblemSet:
         raise ProblemError(f"set {NAME!r}: option mass={mass!r} breaks the rule mass > 0 (kg)")
     if not (np.isfinite(mu) and mu > 0):
         raise ProblemError(f"set {NAME!r}: option mu={mu!r} breaks the rule mu > 0")
+    from .. import arms as arm_scenes
+
     scene = palms_scene(float(mass))
     times = sample_times(rate, f"set {NAME!r}", DURATION)
     motion = arm_scenes.lift_turn(scene)
