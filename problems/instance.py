@@ -441,6 +441,9 @@ def _contact_columns(problems: Sequence[LoadProblem]) -> dict[str, np.ndarray]:
     return cols
 
 
+_CONTACT_ENTRIES = ("contacts_present", "contacts_normal", "contacts_mu", "contacts_half", "contacts_axis")
+
+
 def _contacts_at(cols: Mapping[str, np.ndarray], k: int) -> tuple[Contact, Contact] | None:
     if "contacts_present" not in cols or not bool(cols["contacts_present"][k]):
         return None
@@ -713,6 +716,8 @@ class ProblemSet(Sequence[LoadProblem]):
             if has_arms:
                 cols.update({f"arms_{a}": entry(f"arms_{a}") for a in (*_ARM_ARRAYS, "scene")})
                 cols.update({f"arms_{a}": data[f"arms_{a}"] for a in _ARM_STATES if f"arms_{a}" in data.files})
+            if "contacts_present" in data.files:
+                cols.update({k: entry(k) for k in _CONTACT_ENTRIES})
             for key, value in cols.items():
                 if value.ndim == 0 or value.shape[0] != n:
                     rows = "no rows" if value.ndim == 0 else f"{value.shape[0]} rows"

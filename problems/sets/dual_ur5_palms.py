@@ -22,8 +22,9 @@ stays up only if the arms squeeze it: at rest each flange must press with at lea
 
 from __future__ import annotations
 
-import numpy as np
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from ..contact import Contact
 from ..instance import ProblemError, ProblemSet
@@ -44,7 +45,9 @@ FLANGE_INTO_BOX = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 
 def palms_scene(mass: float) -> "arm_scenes.Scene":
     """The two UR5s with their flanges on the end faces of the box (module docstring)."""
-    from .. import arms as arm_scenes  # Pinocchio: only when the set is built, not when it is listed
+    from .. import (
+        arms as arm_scenes,  # Pinocchio: only when the set is built, not when it is listed
+    )
     return arm_scenes.symmetric_scene(
         NAME, "ur5", base1=arm_scenes.pose(None, [-0.55, -arm_scenes.UR5_SHOULDER_OFFSET, 0.0]),
         box_centre=[0.0, 0.0, 0.25], mass=mass, dims=(0.3, 0.2, 0.2), grasp_rotation=FLANGE_INTO_BOX,
