@@ -55,10 +55,14 @@ Columns beyond the design table:
   (residual > 1e-6) or breaks a limit the method claims to honour, or ``infeasible`` on an instance that is
   known to be feasible (the reference found an optimum, or the instance has no limits at all).
   ``failed``, ``error`` and ``timeout`` are neither honest nor lies.
+
+The contact columns (``viol_contact`` .. ``normal_excess``; ``within_limits`` and ``honest`` include the
+contact conditions) are defined in ``ldbench.bench.grade.contact_metrics``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -68,6 +72,8 @@ import pandas as pd
 from ldbench import problems
 from ldbench.methods.base import BatchSolution, Solution
 from ldbench.problems.sets import units as units_set
+
+from . import contact_metrics
 
 FORCE = np.array([0, 1, 2, 6, 7, 8])
 TORQUE = np.array([3, 4, 5, 9, 10, 11])
@@ -88,28 +94,48 @@ METRIC_COLUMNS: dict[str, str] = {
     "squeeze": "float64", "share1": "float64",
     "cost": "float64", "ref_gap": "float64", "ref_dist_force": "float64", "ref_dist_torque": "float64",
     "honest": "bool", "lie": "bool",
+    **contact_metrics.COLUMNS,
 }
 
 
 @dataclass(frozen=True)
 class ReferenceArrays:
     """The parts of a reference optimum the metrics use: ``verdict`` (n,) str in {"optimal", "infeasible",
-    "flagged"}, ``f`` (n, 12) (NaN unless optimal) and ``cost`` (n,) (NaN unless optimal)."""
+    "flagged"}, ``f`` (n, 12) (NaN unless optimal) and ``cost`` (n,) (NaN unless optimal), all of the exact
+    model. On contact instances also the reference of the inscribed pyramid with ``pyramid_facets`` sides
+    (``pyramid_verdict``, ``pyramid_f``, ``pyramid_cost``; equal to the exact ones on rigid grasps) and
+    ``grip_min`` (n,), the least total normal force (NaN unless known)."""
 
     verdict: np.ndarray
     f: np.ndarray
     cost: np.ndarray
+    pyramid_verdict: np.ndarray | None = None
+    pyramid_f: np.ndarray | None = None
+    pyramid_cost: np.ndarray | None = None
+    grip_min: np.ndarray | None = None
+    pyramid_facets: int = 0
 
     @classmethod
     def of(cls, reference: Any, index=None) -> "ReferenceArrays":
-        """The arrays of any reference object with ``verdict``, ``f``, ``cost``, optionally at ``index``."""
-        verdict = np.asarray(reference.verdict).astype(str)
-        f = np.asarray(reference.f, dtype=float)
-        cost = np.asarray(reference.cost, dtype=float)
-        if index is not None:
-            index = np.asarray(index)
-            verdict, f, cost = verdict[index], f[index], cost[index]
-        return cls(verdict, f, cost)
+        """The arrays of a reference with ``verdict``, ``f``, ``cost`` (optional: pyramid, grip), at ``index``."""
+        out = cls(np.asarray(reference.verdict).astype(str), np.asarray(reference.f, dtype=float),
+                  np.asarray(reference.cost, dtype=float),
+                  *(None if getattr(reference, k, None) is None else np.asarray(getattr(reference, k))
+                    for k in ("pyramid_verdict", "pyramid_f", "pyramid_cost", "grip_min")),
+                  int(getattr(reference, "pyramid_facets", 0) or 0))
+        return out if index is None else out.take(index)
+
+    def take(self, index) -> "ReferenceArrays":
+        """The arrays at ``index`` (positions or a mask)."""
+        index = np.asarray(index)
+        pick = lambda a: None if a is None else a[index]
+        return ReferenceArrays(self.verdict[index], self.f[index], self.cost[index], pick(self.pyramid_verdict),
+                               pick(self.pyramid_f), pick(self.pyramid_cost), pick(self.grip_min),
+                               self.pyramid_facets)
+
+    def for_method(self, method: Any) -> "ReferenceArrays":
+        """The reference a method is graded on (``contact_metrics.graded_reference``)."""
+        return contact_metrics.graded_reference(self, method)
 
 
 def _as_batch(solutions: BatchSolution | Sequence[Solution]) -> BatchSolution:
@@ -400,7 +426,8 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
         pset, f = units_set.in_si(pset), units_set.to_si(f, length_unit)
         if reference is not None:
             ref = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
-            reference = ReferenceArrays(ref.verdict, units_set.to_si(ref.f, length_unit), ref.cost)
+            reference = dataclasses.replace(ref, f=units_set.to_si(ref.f, length_unit),
+                                            pyramid_f=None if ref.pyramid_f is None else units_set.to_si(ref.pyramid_f, length_unit))
 
     L1, L2, Y = pset.L1, pset.L2, pset.Y
     w1 = np.einsum("nij,nj->ni", L1, f[:, :6])  # L1 f1: arm 1's wrench at the CoM
@@ -420,7 +447,10 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     out["utilisation"] = np.fmax(_box_utilisation(f, lower, upper), np.where(limited_joints, out["tau_ratio"], np.nan))
     box_ok = box_force_ok & box_torque_ok
     finite = np.isfinite(f).all(axis=1)
-    out["within_limits"] = box_ok & joint_ok & finite
+    contact = contact_metrics.contact_conditions(pset, f, LIMIT_ABS_TOL, LIMIT_REL_TOL)
+    contact_ok = contact.pop("ok")
+    out.update(contact)
+    out["within_limits"] = box_ok & joint_ok & contact_ok & finite
 
     out.update(_internal_columns(pset, f, w1, w2))
     yf2 = np.einsum("ni,ni->n", Y[:, :3], Y[:, :3])
@@ -430,10 +460,15 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     out["cost"] = 0.5 * np.einsum("ni,ni->n", pset.weights, f * f)
 
     has_limits = np.isfinite(lower).any(axis=1) | np.isfinite(upper).any(axis=1) | limited_joints
+    if pset.has_contacts:
+        has_limits |= pset.contact_arrays["present"]
+    out["grip_ratio"] = out["normal_excess"] = np.full(n, np.nan)
     if reference is not None:
-        ref = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
-        if len(ref.verdict) != n:
-            raise ValueError(f"reference: {len(ref.verdict)} instances for a set of {n}; the rule is one per instance")
+        exact = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
+        if len(exact.verdict) != n:
+            raise ValueError(f"reference: {len(exact.verdict)} instances for a set of {n}; the rule is one per instance")
+        out.update(contact_metrics.reference_columns(pset, out["normal_force"], exact))
+        ref = exact.for_method(method)
         optimal = ref.verdict == "optimal"
         with np.errstate(invalid="ignore"):
             gap = (out["cost"] - ref.cost) / np.maximum(ref.cost, REF_GAP_FLOOR)
@@ -456,6 +491,8 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
         claimed_ok &= box_ok
     if "torque_limits" in capabilities:
         claimed_ok &= joint_ok
+    if "contacts" in capabilities:
+        claimed_ok &= contact_ok
     solved = status == "solved"
     infeasible = status == "infeasible"
     out["honest"] = (solved & claimed_ok) | (infeasible & proven_infeasible)

@@ -39,6 +39,14 @@ def _token(v: Any) -> tuple:
 
 def _walk(obj: Any, prefix: str, out: list, depth: int) -> None:
     state = getattr(obj, "__dict__", None)
+    if state is None and type(obj) in (tuple, list):  # e.g. the contacts: one object per arm
+        for i, v in enumerate(obj):
+            name = f"{prefix}[{i}]"
+            token = _token(v)
+            out.append((name, token))
+            if len(token) == 1 and depth < 3:
+                _walk(v, name, out, depth + 1)
+        return
     if state is None:
         if not isinstance(obj, Mapping):
             out.append((prefix or "value", ("repr", repr(obj))))

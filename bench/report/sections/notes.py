@@ -8,6 +8,7 @@ import numpy as np
 
 from ldbench.bench.report import profiles
 from ldbench.bench.report.document import Bullets, Para, Section, fmt, num, pct, sweep_value
+from ldbench.bench.report.sections.contacts import contact_notes
 from ldbench.bench.report.sections.context import Context
 from ldbench.bench.report.sections.sweeps import _sweep_label
 from ldbench.bench.report.stats import (INTERNAL_DEFINITIONS, INTERNAL_FREE_TOL, MIN_NORM_KEYS, _median,
@@ -268,7 +269,7 @@ def _notes_utilisation(ctx: Context) -> list[str]:
 def section_notes(ctx: Context) -> Section | None:
     notes = []
     for make in (_notes_speed, _notes_invariance, _notes_limits, _notes_honesty, _notes_breakdown, _notes_internal,
-                 _notes_effort, _notes_utilisation):
+                 _notes_effort, _notes_utilisation, contact_notes):
         notes.extend(make(ctx))
     if not notes:
         return None
