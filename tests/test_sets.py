@@ -122,3 +122,14 @@ def test_count_is_the_size_of_the_built_set(name):
              "arm-singularity": {"size": 3}}.get(name)
     if other:
         assert problems.set_size(name, **other) == len(problems.get_set(name, **other))
+
+
+def test_get_slice_is_the_cut_of_the_whole_set_and_checks_its_range():
+    from ldbench.problems import get_slice
+
+    whole = problems.get_set("beam")
+    part = get_slice("beam", 1, 3)
+    assert [p.name for p in part] == [p.name for p in whole[1:3]]
+    assert all(np.array_equal(a.L, b.L) and np.array_equal(a.Y, b.Y) for a, b in zip(whole[1:3], part))
+    with pytest.raises(ProblemError, match=r"slice \(2, 1\) breaks the rule 0 <= start <= stop"):
+        get_slice("beam", 2, 1)

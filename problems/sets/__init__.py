@@ -135,6 +135,26 @@ def get_set(name: str, **options) -> ProblemSet:
     return pset
 
 
+def get_slice(name: str, start: int, stop: int, **options) -> ProblemSet:
+    """Instances ``start`` to ``stop - 1`` of ``get_set(name, **options)``, bit-identical to them, so that a
+    worker can build its own piece of a set. A set module that can build a piece without the rest defines
+    ``build_slice(start, stop, **options)``; otherwise the whole set is built and cut."""
+    info = set_info(name)
+    resolved = resolve_options(name, options)
+    n = int(info.module.count(**resolved))
+    if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer)) and 0 <= start <= stop <= n):
+        raise ProblemError(f"set {name!r}: slice ({start!r}, {stop!r}) breaks the rule 0 <= start <= stop <= {n} "
+                           f"(the number of instances), both integers")
+    build_slice = getattr(info.module, "build_slice", None)
+    if build_slice is not None:
+        pset = build_slice(int(start), int(stop), **resolved)
+    else:
+        pset = info.module.build(**resolved)[int(start):int(stop)]
+    pset.options = resolved
+    pset.meta.setdefault("description", info.description)
+    return pset
+
+
 def rng_for(name: str, options: Mapping[str, Any]) -> np.random.Generator:
     """The set's random generator, seeded from its name and options (same on every machine)."""
     key = json.dumps({"set": name, "options": dict(options)}, sort_keys=True, default=str)
