@@ -35,6 +35,7 @@ COMMANDS: list[str] = [
     "ldbench.bench.cli.compare:add_cli",
     "ldbench.bench.cli.speed:add_cli",
     "ldbench.bench.cli.simulate:add_cli",
+    "ldbench.bench.cli.scale:add_cli",
 ]
 
 

@@ -142,13 +142,14 @@ def _limits(config: RunConfig) -> guard.Limits:
 def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = False, executor: str | None = None,
         jobs: int | None = None, scheduler: str | None = None, plugins: Iterable[str] = (),
         progress: bool | None = None, note: Callable[[str], None] | None = None,
-        results_root: str | Path = "results") -> RunOutcome:
+        results_root: str | Path = "results", phase: Callable[[str], None] | None = None) -> RunOutcome:
     """Run ``config`` into the directory ``out`` (default: a new ``results/<date>-<time>-<config>``).
 
     ``resume`` continues the run in ``out`` (which must hold a run of the same configuration), skipping rows
     that exist. ``progress``: None shows a bar when stderr is a terminal, True always, False never.
     Raises ``ResultsError`` (a ``ConfigError``) when the directory is in use by another run, damaged, or
-    cannot be written; whatever was written before stays.
+    cannot be written; whatever was written before stays. ``phase(name)`` is called as each phase starts
+    (``build``, ``reference``, ``accuracy``, ``timing``, ``combine``, then ``done``), for ``ldbench scale``.
     """
     say = note or (lambda text: print(text, file=sys.stderr))
     kind = executor or config.executor or DEFAULT_EXECUTOR
@@ -170,7 +171,7 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
         faulthandler.enable()
     try:
         with guard.watch_user_interrupt():
-            return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say)
+            return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say, phase or (lambda name: None))
     except BaseException:
         if created and not (path / results.RUN_FILE).exists():  # nothing of a run was written: leave no trace
             lock.release()
@@ -183,7 +184,7 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
 
 
 def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | None,
-         scheduler: str | None, plugins: tuple[str, ...], progress: bool | None, say) -> RunOutcome:
+         scheduler: str | None, plugins: tuple[str, ...], progress: bool | None, say, phase) -> RunOutcome:
     t_start = time.perf_counter()
     durations: dict[str, float] = {}
     rd = results.RunDirectory(path)
@@ -199,7 +200,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
             raise ConfigError(f"--out {str(rd.path)!r} holds a run already; use --resume or another directory")
         info = {"format": "ldbench-run-1", "identity": identity}
     rd.create()
-    plan = make_plan(config, plugins, note=say, timer=durations)
+    plan = make_plan(config, plugins, note=say, timer=durations, phase=phase)
     prov = results.provenance()
     info.setdefault("created", prov["date"])  # provenance is gathered once: the package versions are slow to read
     info.update({
@@ -240,6 +241,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     try:
         with make_executor(kind, jobs, scheduler, limits, record) as ex:
             if solve_calls or inv_calls:
+                phase("accuracy")
                 t0 = time.perf_counter()
                 bar.phase("solving")
                 handles = {}
@@ -263,6 +265,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                     bar.update(task.units)
                 durations["solve_s"] = time.perf_counter() - t0
             if timing_calls:
+                phase("timing")
                 t0 = time.perf_counter()
                 bar.phase("timing")
                 # on one worker of the same pool (dask: one local worker process of its own), alone
@@ -274,6 +277,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
         if record is not None:
             record.close()
 
+    phase("combine")
     t0 = time.perf_counter()
     current, order = plan.current_hashes, plan.order
     tim = rd.combine("timings", current, order)
@@ -299,6 +303,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                             for kind, sets in work_seconds.items()}
     info["finished"] = results.now()
     rd.write_run(info)
+    phase("done")
     loaded = results.RunResults(rd.path, info, sol, tim, inv, samples.to_pandas())
     return RunOutcome(rd.path, plan, loaded, durations, failures, plan.notes)
 

@@ -75,8 +75,11 @@ def _family(spec: str) -> str:
 
 
 def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference: bool = True,
-              note: Callable[[str], None] | None = None, timer: dict | None = None) -> Plan:
-    """Resolve ``config`` into sets and configured methods (``MethodError`` / ``ConfigError`` on bad names)."""
+              note: Callable[[str], None] | None = None, timer: dict | None = None,
+              phase: Callable[[str], None] | None = None) -> Plan:
+    """Resolve ``config`` into sets and configured methods (``MethodError`` / ``ConfigError`` on bad names);
+    ``phase("build")`` and ``phase("reference")`` are called as those parts start."""
+    phase = phase or (lambda name: None)
     plugins = tuple(str(Path(p).expanduser().resolve()) for p in plugins)
     registry = methods.discover(plugins)
     notes: list[str] = []
@@ -112,6 +115,7 @@ def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference:
                     hashes[id(method)] = results.method_hash(method)
                 planned.append(PlannedMethod(spec.name, text, index, method, hashes[id(method)]))
     # Sets are built once the method strings are known to be good (a typo should not cost the build).
+    phase("build")
     t0 = time.perf_counter()
     sets = {spec.name: problems.get_set(spec.name, **spec.options) for spec in config.sets}
     for name, pset in sets.items():
@@ -122,6 +126,7 @@ def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference:
         timer["build_sets_s"] = time.perf_counter() - t0
     references: dict[str, Any] = {}
     if with_reference:
+        phase("reference")
         t0 = time.perf_counter()
         for name in sets:
             if any(m.set == name for m in planned):
