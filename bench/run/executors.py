@@ -215,6 +215,8 @@ class _Process:
         if task.kind != "solve":
             return "result", worker.lost_result(task, status, message)
         forced = {**task.forced, **partial}
+        if phase == "solve_batch" and task.batch:  # the piece's batch: the piece is solved again call by call
+            return "retry", (replace(task, forced=forced, batch=False), *call[1:])
         if kill_at > 0 and position >= 0:
             todo = {int(k) for k in task.todo}
             hit = [position] if phase == "solve" else [k for k in range(position, max(run_end, position + 1))

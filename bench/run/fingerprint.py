@@ -58,8 +58,11 @@ def _walk(obj: Any, prefix: str, out: list, depth: int) -> None:
             if len(token) == 1 and depth < 3:  # an object of its own: look inside
                 _walk(v, name, out, depth + 1)
         return
-    dot = f"{prefix}." if prefix else ""
-    for k, v in state.items():
+    _fields(state.items(), f"{prefix}." if prefix else "", out, depth)
+
+
+def _fields(items, dot: str, out: list, depth: int) -> None:
+    for k, v in items:
         t = type(v)
         if t is _NDARRAY:
             out.append((dot + k, (t, v.dtype, v.shape, v.tobytes())))
@@ -80,6 +83,33 @@ def fingerprint(obj: Any) -> list:
     return out
 
 
+def set_fingerprint(pset: Any) -> tuple[list, list]:
+    """The state of a set of instances (a ``ProblemSet``): its own fields as ``fingerprint`` records them, and
+    the ``fingerprint`` of every instance of a ``problems`` sequence (as of an instance on its own), so that
+    a batch call is watched as closely as the calls of one instance."""
+    state = vars(pset)
+    items = state.get("problems")
+    each = [fingerprint(p) for p in items] if type(items) in (tuple, list) else []
+    own = [("__class__", (type(pset),))]
+    _fields(((k, v) for k, v in state.items() if not (each and k == "problems")), "", own, 0)
+    return own, each
+
+
+def set_changes(before: tuple[list, list], pset: Any) -> list[str]:
+    """The fields of ``pset`` (``problems[i].field`` for its instances) that differ from ``before``, a
+    ``set_fingerprint`` taken before (see ``changes``)."""
+    own, each = before
+    own_now, each_now = set_fingerprint(pset)
+    found = changes(own, own_now, pset)
+    if each != each_now:
+        if len(each) != len(each_now):
+            return found + ["problems"]
+        for i, (a, b) in enumerate(zip(each, each_now)):
+            if a != b:
+                found += [f"problems[{i}].{k}" for k in changes(a, b, pset.problems[i])]
+    return found
+
+
 def _cached_value_ok(obj: Any, field: str, token: tuple) -> bool:
     """Whether the new top-level ``field`` is a cached property of ``obj``'s class holding its true value."""
     prop = type(obj).__dict__.get(field)
@@ -93,15 +123,22 @@ def _cached_value_ok(obj: Any, field: str, token: tuple) -> bool:
 
 def changes(before: list, after: list, obj: Any = None) -> list[str]:
     """The fields that differ between two fingerprints of ``obj`` (added, removed or changed), without the
-    cached properties that appeared with their true value."""
+    cached properties that appeared with their true value, nor those not computed yet in ``obj`` (``before``
+    may come from an identical copy on which they were computed)."""
     if before == after:
         return []
     old, new = dict(before), dict(after)
-    changed = [k for k in new if k not in old or old[k] != new[k]] + [f"{k} (removed)" for k in old if k not in new]
+    changed = [k for k in new if k not in old or old[k] != new[k]]
+    removed = [k for k in old if k not in new]
     if obj is not None:
-        changed = [k for k in changed if not (k not in old and "." not in k and "[" not in k
-                                              and _cached_value_ok(obj, k, new[k]))]
-    return changed
+        changed = [k for k in changed if not (k not in old and _top_level(k) and _cached_value_ok(obj, k, new[k]))]
+        removed = [k for k in removed if not (_top_level(k)
+                                              and isinstance(type(obj).__dict__.get(k), cached_property))]
+    return changed + [f"{k} (removed)" for k in removed]
+
+
+def _top_level(name: str) -> bool:
+    return "." not in name and "[" not in name
 
 
 class Watch:

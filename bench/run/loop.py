@@ -142,7 +142,8 @@ def _limits(config: RunConfig) -> guard.Limits:
 def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = False, executor: str | None = None,
         jobs: int | None = None, scheduler: str | None = None, plugins: Iterable[str] = (),
         progress: bool | None = None, note: Callable[[str], None] | None = None,
-        results_root: str | Path = "results", phase: Callable[[str], None] | None = None) -> RunOutcome:
+        results_root: str | Path = "results", phase: Callable[[str], None] | None = None,
+        batch: bool = True) -> RunOutcome:
     """Run ``config`` into the directory ``out`` (default: a new ``results/<date>-<time>-<config>``).
 
     ``resume`` continues the run in ``out`` (which must hold a run of the same configuration), skipping rows
@@ -150,6 +151,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
     Raises ``ResultsError`` (a ``ConfigError``) when the directory is in use by another run, damaged, or
     cannot be written; whatever was written before stays. ``phase(name)`` is called as each phase starts
     (``build``, ``reference``, ``accuracy``, ``timing``, ``combine``, then ``done``), for ``ldbench scale``.
+    ``batch=False`` solves every piece call by call (the rows are the same; ``ldbench scale`` and the tests
+    compare the two paths).
     """
     say = note or (lambda text: print(text, file=sys.stderr))
     kind = executor or config.executor or DEFAULT_EXECUTOR
@@ -171,7 +174,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
         faulthandler.enable()
     try:
         with guard.watch_user_interrupt():
-            return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say, phase or (lambda name: None))
+            return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say, phase or (lambda name: None),
+                        batch)
     except BaseException:
         if created and not (path / results.RUN_FILE).exists():  # nothing of a run was written: leave no trace
             lock.release()
@@ -184,7 +188,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
 
 
 def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | None,
-         scheduler: str | None, plugins: tuple[str, ...], progress: bool | None, say, phase) -> RunOutcome:
+         scheduler: str | None, plugins: tuple[str, ...], progress: bool | None, say, phase,
+         batch: bool = True) -> RunOutcome:
     t_start = time.perf_counter()
     durations: dict[str, float] = {}
     rd = results.RunDirectory(path)
@@ -217,11 +222,17 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     failures: list[str] = []
     work_seconds: dict[str, dict[str, dict[str, float]]] = {}  # kind -> set -> method key -> worker seconds
     lost = inflight.recover(rd.chunks)
-    forced = {}
+    forced, per_call = {}, set()
     if lost is not None:
-        forced = _recovered(lost, plan, rd, say)
+        if lost.get("phase") == "solve_batch" and lost.get("kind") == "solve":
+            # the process ended in a batch: that method's pieces run call by call, which isolates the instance
+            say(f"ldbench: the previous run's process ended during solve_batch of {lost.get('key')} on set "
+                f"{lost.get('set')!r}; its pieces are solved call by call")
+            per_call.add((lost.get("set"), lost.get("key")))
+        else:
+            forced = _recovered(lost, plan, rd, say)
     token = f"{os.getpid()}-{time.time_ns()}"
-    solve_calls, inv_calls, timing_calls, blobs = pending_work(plan, rd, token, forced)
+    solve_calls, inv_calls, timing_calls, blobs = pending_work(plan, rd, token, forced, per_call, batch)
     for line in rd.set_aside_damaged():
         say(f"ldbench: {line}")
     timed_out = rd.keys_with_status("timeout")  # (set, method key) with a timeout row: not timed

@@ -239,6 +239,7 @@ class Task:
     timing: TimingSpec | None = None
     retries: int = 0     # times the piece was given to a fresh worker after its worker died outside a call
     instances: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # payload positions -> set indices
+    batch: bool = True   # a method with the capability "batch" may solve the piece with solve_batch
 
 
 @dataclass
@@ -268,11 +269,12 @@ def _blob(value) -> bytes:
     return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict | None = None):
+def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict | None = None,
+                 per_call: set | frozenset = frozenset(), batch: bool = True):
     """The pieces of work not done yet: solve calls, invariance calls, timing calls (each ``(Task, None)``)
     and the payload blobs (pickled bytes, by id). ``forced`` maps ``(set, instance, method_key, method_hash)``
     to ``(status, message)`` for rows to record without solving them (an instance whose solve ended the
-    process of an earlier run)."""
+    process of an earlier run); the methods of ``per_call`` (``(set, method_key)``) do not use ``solve_batch``, nor any method with ``batch=False``."""
     config = plan.config
     forced = forced or {}
     done_rows = rd.done_keys("solutions")
@@ -303,7 +305,7 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
             blobs[bid] = _blob(Payload(_derived(pset[idx]), idx, local_runs, sub_ref))
             for pm, todo in todo_by_method:
                 task = Task("solve", name, pm.spec, pm.index, pm.key, pm.hash, bid, token, todo, len(todo),
-                            instances=idx)
+                            instances=idx, batch=batch and (name, pm.key) not in per_call)
                 task.forced = {k: (*forced[(name, int(idx[k]), pm.key, pm.hash)], None, None, np.nan) for k in todo
                                if (name, int(idx[k]), pm.key, pm.hash) in forced}
                 solve_calls.append((task, None))

@@ -29,7 +29,7 @@ from ldbench.bench.grade import invariance, metrics
 from ldbench.methods import BatchSolution, Method, Solution
 
 from . import results, timing
-from .fingerprint import Watch, describe, fingerprint
+from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
 from .plan import Streak, Task, TaskResult, TimingPayload
 
@@ -51,14 +51,36 @@ def _worker_method(plugins: tuple[str, ...], spec: str, index: int, hash_: str =
     return _WORKER_METHODS[key]
 
 
+class _Prints(dict):
+    """Fingerprints of a pristine payload's instances, each taken when first asked for (the batch path of a
+    method asks for none unless it falls back to per-call solves)."""
+
+    def __init__(self, pset: problems.ProblemSet) -> None:
+        super().__init__()
+        self.pset = pset
+        self._whole = None
+
+    def __missing__(self, k: int):
+        value = self[k] = fingerprint(self.pset[int(k)])
+        return value
+
+    @property
+    def whole(self) -> list:
+        """The fingerprint of the whole set (what a batch call hands to the method)."""
+        if self._whole is None:
+            self._whole = set_fingerprint(self.pset)
+        return self._whole
+
+
 def _grading_copy(task: Task, blob: bytes):
     """The payload unpickled for grading alone (no method ever gets a reference to it), with the fingerprints
-    of its instances taken before anything touched it; kept for the other methods of the set."""
+    of its instances taken (on demand) from it, which nothing else touches; kept for the other methods of the
+    set."""
     key = (task.token, task.payload)
     entry = _GRADING.get(key)
     if entry is None:
         payload = pickle.loads(blob)
-        entry = payload, {k: fingerprint(p) for k, p in enumerate(payload.pset.problems)}
+        entry = payload, _Prints(payload.pset)
         if len(_GRADING) >= 16:
             _GRADING.pop(next(iter(_GRADING)))
         _GRADING[key] = entry
@@ -115,13 +137,15 @@ class _Rows:
 
 def solve_runs(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray], limits: Limits,
                todo: np.ndarray | None = None, forced: dict | None = None, streak: Streak | None = None,
-               g: Guard | None = None, report=None, prints: dict | None = None) -> tuple[BatchSolution, Streak]:
+               g: Guard | None = None, report=None, prints: dict | None = None,
+               prepared: bool = False) -> tuple[BatchSolution, Streak]:
     """Every instance of ``runs`` (positions into ``pset``) solved in order with ``reset`` before each run;
     positions not in ``todo`` are skipped (NaN rows); positions in ``forced`` are not solved but recorded as
     given there: ``(status, message, f or None, eps or None, iterations)`` (rows finished by a worker that
     died, or the instance whose solve stopped it). ``report(rows)`` receives finished rows as they come
     (the process executor keeps them if the worker dies). ``prints``: the instances' fingerprints, taken
-    from an identical copy no method saw (default: taken here, before the first call)."""
+    from an identical copy no method saw (default: taken here, before the first call). ``prepared``: the
+    method's ``prepare`` ran already for this piece."""
     forced = forced or {}
     streak = Streak(streak.kind, streak.count) if streak is not None else Streak()
     g = g or Guard(HEARTBEAT)
@@ -151,7 +175,6 @@ def solve_runs(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray]
     with warnings.catch_warnings():
         warnings.simplefilter("always")
         warnings.showwarning = keep_warning
-        prepared = False
         for run in runs:
             run = [int(i) for i in run if wanted[int(i)]]
             ready = False
@@ -266,8 +289,15 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
     payload = pickle.loads(blob)  # the method's own copy
     todo = np.asarray(task.todo)
     with memory_cap(limits.memory_mb):  # the method's calls only: grading below is the harness's business
-        sol, streak = solve_runs(method, payload.pset, payload.runs, limits, todo, task.forced, task.streak, g,
-                                 report, prints)
+        found = None
+        if task.batch and _batchable(method, task, len(payload.pset), limits):
+            found = solve_batched(method, payload.pset, payload.runs, limits, task.streak, g, prints)
+            if found is None:
+                payload = pickle.loads(blob)  # per-call solves on a copy the batch call never had
+        if found is None:
+            found = solve_runs(method, payload.pset, payload.runs, limits, todo, task.forced, task.streak, g,
+                               report, prints)
+        sol, streak = found
     pset, ref = graded.pset, graded.reference
     if len(todo) != len(pset):  # a resumed chunk: only the missing rows
         pset, sol = pset[todo], _take(sol, todo)
@@ -275,6 +305,81 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
             ref = ref.take(todo)
     frame = rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref)
     return TaskResult(task.kind, frame, task.units, 0.0, streak=streak)
+
+
+def _batchable(method: Method, task: Task, n: int, limits: Limits) -> bool:
+    """Whether a piece may go through ``solve_batch``: the method declares ``batch``, and every row of the piece
+    is to be solved (none forced or resumed, no streak of timeouts that could skip rows)."""
+    return ("batch" in getattr(method, "capabilities", ()) and not task.forced and len(task.todo) == n and n > 0
+            and task.streak.count == 0)
+
+
+def _batch_contract(sol, n: int) -> bool:
+    if not isinstance(sol, BatchSolution) or not isinstance(sol.f, np.ndarray) or sol.f.shape != (n, 12):
+        return False
+    if np.shape(sol.status) != (n,) or np.shape(sol.message) != (n,):
+        return False
+    if not all(type(m) is str for m in set(sol.message.tolist())):
+        return False
+    return sol.eps is None or np.shape(sol.eps) == (n, 6)
+
+
+def _batch_iterations(info, n: int) -> np.ndarray:
+    """A batch's iterations as the per-call rows record them: a number per instance, else NaN."""
+    it = info.get("iterations") if isinstance(info, dict) else None
+    if isinstance(it, np.ndarray) and it.shape == (n,) and it.dtype.kind in "iuf":
+        return it.astype(float)
+    if isinstance(it, (int, float, np.integer, np.floating)) and not isinstance(it, bool):
+        return np.full(n, float(it))
+    return np.full(n, np.nan)
+
+
+def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray], limits: Limits,
+                  streak: Streak | None, g: Guard, prints: _Prints) -> tuple[BatchSolution, Streak] | None:
+    """A piece solved with one ``solve_batch`` (after one ``prepare``, as the per-call path), graded like
+    per-call rows: the rows the batch reports ``solved`` are kept, and every run (an instance, or a whole
+    trajectory) holding another status is solved again call by call, so that its status, message and
+    iterations are those of a per-call solve. None (solve the piece call by call, on a fresh copy) when
+    ``prepare`` or the batch raises, times out, warns, breaks the contract or alters its input, or when the
+    per-call solves time out (the run of timeouts is counted call by call)."""
+    n = len(pset)
+    raised: list[str] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = lambda msg, category, *a, **k: raised.append(category.__name__)
+        first = runs[0]  # prepared on the first instance, its run named as the per-call path names it
+        _, outcome, _ = g.call("prepare", limits.prepare_s, method.prepare, pset[int(first[0])],
+                               position=int(first[0]), run_end=int(first[-1]) + 1)
+        if outcome is not None or raised:
+            return None
+        sol, outcome, _ = g.call("solve_batch", limits.for_phase("solve_batch", n), method.solve_batch, pset,
+                                 position=0, run_end=n)
+    if outcome is not None or raised or not _batch_contract(sol, n):
+        return None
+    if set_changes(prints.whole, pset):
+        return None
+    # C order, as the per-call rows are stored: the metrics' einsum rounds by memory layout
+    f = np.array(sol.f, dtype=float, order="C")
+    eps = np.full((n, 6), np.nan) if sol.eps is None else np.array(sol.eps, dtype=float, order="C")
+    status = np.asarray(sol.status, dtype=object)
+    message = np.asarray(sol.message, dtype=object).copy()
+    iterations = _batch_iterations(sol.info, n)
+    unsolved = status != "solved"
+    if unsolved.any():
+        again = [run for run in runs if unsolved[run].any()]
+        todo = np.concatenate(again)
+        redo, _ = solve_runs(method, pset, again, limits, todo, streak=Streak(), g=g, prints=prints, prepared=True)
+        f[todo], eps[todo], iterations[todo] = redo.f[todo], redo.eps[todo], redo.info["iterations"][todo]
+        status = status.copy()
+        status[todo], message[todo] = redo.status[todo], redo.message[todo]
+    streak = Streak(streak.kind, streak.count) if streak is not None else Streak()
+    for i in np.concatenate(runs):
+        streak.add(str(status[i]), str(message[i]))
+        if streak.count:  # a timeout (or a death) call by call: the per-call path counts and skips
+            return None
+    out = BatchSolution(f, status, None if np.isnan(eps).all() else eps, message)
+    out.info["iterations"] = iterations
+    return out, streak
 
 
 class _Guarded:
