@@ -128,8 +128,8 @@ class BatchSolution:
     def from_solutions(cls, solutions: Sequence[Solution]) -> "BatchSolution":
         f = np.stack([s.f for s in solutions]) if solutions else np.zeros((0, 12))
         eps = None
-        if solutions and all(s.eps is not None for s in solutions):
-            eps = np.stack([s.eps for s in solutions])
+        if any(s.eps is not None for s in solutions):  # NaN where a solution has none (a failed solve)
+            eps = np.stack([np.full(6, np.nan) if s.eps is None else s.eps for s in solutions])
         keys = sorted({k for s in solutions for k in s.info if np.isscalar(s.info[k])})
         info = {k: np.array([s.info.get(k, np.nan) for s in solutions]) for k in keys}
         return cls(f, np.array([s.status for s in solutions], dtype=object), eps,

@@ -88,7 +88,7 @@ def test_batch_rows_are_the_per_call_rows_on_every_default_set(tmp_path):
     # every default-configuration method string that declares batch, on every set
     config = replace(config, matrix=(replace(config.matrix[0], methods=tuple(_batch_methods(base))),))
     with_batch, per_call = _rows(tmp_path, config, True), _rows(tmp_path, config, False)
-    assert set(with_batch.method_key) >= {"s-inverse[c1=0.5]", "pinv", "s-inverse-qp"}
+    assert set(with_batch.method_key) >= {"s-inverse", "pinv", "s-inverse-qp"}
     assert (with_batch.status != "solved").any()  # unsolved rows exist: the per-call re-solves are exercised
     _same(with_batch, per_call)
 

@@ -7,9 +7,11 @@ def cmd_compare(args) -> int:
     import sys
 
     from ldbench.bench.report import load_run
+    from ldbench.bench.report.data import COMPARE_COLUMNS
     from ldbench.bench.report.compare import compare, render, set_difference
 
-    run_a, run_b = load_run(args.run_a), load_run(args.run_b)
+    # only the columns the comparison reads: two runs of millions of rows each fit in memory
+    run_a, run_b = load_run(args.run_a, COMPARE_COLUMNS), load_run(args.run_b, COMPARE_COLUMNS)
     warnings = {name: why for name in run_a.sets if name in run_b.sets
                 for why in [set_difference(run_a, run_b, name)] if why}
     for name, why in warnings.items():

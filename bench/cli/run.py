@@ -38,7 +38,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     d = outcome.durations
     parts = [f"{name[:-2]} {d[name]:.1f} s" for name in
              ("build_sets_s", "reference_s", "solve_s", "timing_s", "combine_s") if name in d]
-    print(f"\nresults: {outcome.run_dir}  ({len(outcome.results.solutions)} rows; " + ", ".join(parts)
+    print(f"\nresults: {outcome.run_dir}  ({outcome.results.rows} rows; " + ", ".join(parts)
           + f"; total {d['total_s']:.1f} s)")
     if not args.no_report:
         from ldbench.bench import report
@@ -61,27 +61,57 @@ EXIT_INCOMPLETE = 3  # the run ended without every row (pieces of work failed); 
 
 # --- the terminal summary ------------------------------------------------------------------------------
 
+SUMMARY_COLUMNS = ["set", "method_key", "status", "within_limits", "honest", "residual", "ns_torque", "vs_torque",
+                   "solve_us"]
+
+
+def _summary_table(res: results.RunResults):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if res._solutions is not None:
+        return pa.Table.from_pandas(res._solutions[SUMMARY_COLUMNS], preserve_index=False)
+    return pq.read_table(res.path / "solutions.parquet", columns=SUMMARY_COLUMNS)  # only what the summary shows
+
+
 def summary_rows(res: results.RunResults) -> list[list[str]]:
     """Per set and method configuration: rows, success %, within-limits %, honest %, median residual, median
     internal torque under the non-squeezing definition (``ns_torque``) and the virtual stick (``vs_torque``),
-    solve_us (median)."""
-    sol = res.solutions
-    if not len(sol):
+    solve_us (median). Reads only those columns of the run."""
+    table = _summary_table(res)
+    if not table.num_rows:
         return []
+    sets = table.column("set").to_numpy(zero_copy_only=False)
+    keys = table.column("method_key").to_numpy(zero_copy_only=False)
+    pairs = list(dict.fromkeys(zip(sets, keys)))  # in the order of the rows (the run's plan)
     out = []
-    groups = sol.groupby(["set", "method_key"], sort=False)
-    for (set_name, key), g in groups:
+    for set_name, key in pairs:
+        mask = (sets == set_name) & (keys == key)
+        g = {c: table.column(c).filter(pa_mask(mask)).to_numpy(zero_copy_only=False) for c in SUMMARY_COLUMNS[2:]}
+        solve = g["solve_us"][np.isfinite(g["solve_us"])]
         out.append([
-            set_name, key, str(len(g)),
+            set_name, key, str(int(mask.sum())),
             f"{100 * (g['status'] == 'solved').mean():.1f}",
-            f"{100 * g['within_limits'].mean():.1f}",
-            f"{100 * g['honest'].mean():.1f}",
-            _num(g["residual"].median(), "e"),
-            _num(g["ns_torque"].median(), "g"),
-            _num(g["vs_torque"].median(), "g"),
-            _num(g["solve_us"].iloc[0] if g["solve_us"].notna().any() else math.nan, "g"),
+            f"{100 * g['within_limits'].astype(float).mean():.1f}",
+            f"{100 * g['honest'].astype(float).mean():.1f}",
+            _num(_median(g["residual"]), "e"),
+            _num(_median(g["ns_torque"]), "g"),
+            _num(_median(g["vs_torque"]), "g"),
+            _num(solve[0] if len(solve) else math.nan, "g"),
         ])
     return out
+
+
+def pa_mask(mask: np.ndarray):
+    import pyarrow as pa
+
+    return pa.array(mask)
+
+
+def _median(x: np.ndarray) -> float:
+    x = np.asarray(x, dtype=float)
+    x = x[~np.isnan(x)]
+    return float(np.median(x)) if len(x) else math.nan
 
 
 SUMMARY_HEADER = ["set", "method", "rows", "solved %", "in limits %", "honest %", "residual", "ns_torque N·m",

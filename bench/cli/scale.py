@@ -128,7 +128,7 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
     d = outcome.durations
     seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "accuracy": d.get("solve_s"),
                "combine": d.get("combine_s")}
-    return {"size": size, "methods": methods, "rows": len(outcome.results.solutions),
+    return {"size": size, "methods": methods, "rows": outcome.results.rows,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,
             "peak_mb": {k: v / 2**20 for k, v in mem.peaks.items()},
             "peak_total_mb": max(mem.peaks.values()) / 2**20}

@@ -105,10 +105,24 @@ def _empty_solutions() -> pd.DataFrame:
     return pd.DataFrame({c: pd.Series(dtype=dtypes[k]) for c, k in results.SOLUTION_COLUMNS.items()})
 
 
-def load_run(run_dir) -> RunData:
-    """Read a results directory written by ``ldbench run`` (``bench.results.load``) and, when present, the
-    closed-loop runs of ``ldbench simulate`` in it; raise ``ConfigError`` naming the directory when it is
-    neither or holds nothing to report."""
+def report_columns() -> list[str]:
+    """The solution columns the report reads: all but the messages, parameters, iterations and eps (the
+    bulk of a large run's bytes, which no section shows)."""
+    from ldbench.bench.run import results
+
+    return [c for c in results.SOLUTION_COLUMNS
+            if c not in ("message", "params", "iterations") and not c.startswith("eps")]
+
+
+COMPARE_COLUMNS = ["set", "method_key", "method_hash", "instance", "status", "within_limits", "honest", "residual",
+                   "utilisation", "ns_force", "ns_torque", "vs_force", "vs_torque", "share1", "ref_gap", "solve_us",
+                   "solve_us_p95", "batch_ns"]
+
+
+def load_run(run_dir, columns: list[str] | None = None) -> RunData:
+    """Read a results directory written by ``ldbench run`` (``bench.results.load``, only ``columns`` of the
+    solutions, default ``report_columns()``) and, when present, the closed-loop runs of ``ldbench simulate``
+    in it; raise ``ConfigError`` naming the directory when it is neither or holds nothing to report."""
     from ldbench.bench.run import results
     from ldbench.bench.sim import runner
 
@@ -128,7 +142,7 @@ def load_run(run_dir) -> RunData:
             raise ConfigError(f"results: {str(directory)!r} has no closed-loop rows; nothing to report")
         return RunData(directory, simulation_meta, _empty_solutions(), simulation=simulation,
                        simulation_meta=simulation_meta)
-    res = results.load(directory)
+    res = results.load(directory, columns=columns or report_columns())
     if res.solutions.empty:
         raise ConfigError(f"results: {str(directory)!r} has no solution rows; nothing to report")
     samples = res.timing_samples if len(res.timing_samples) else None

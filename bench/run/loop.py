@@ -44,7 +44,7 @@ import pandas as pd
 
 from ldbench.bench import ConfigError, ResultsError
 
-from . import guard, inflight, results, timing, worker
+from . import combine, guard, inflight, results, timing, worker
 from .config import RunConfig
 from .executors import DEFAULT_EXECUTOR, make_executor
 from .lock import RunLock
@@ -295,19 +295,17 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     inv = rd.combine("invariance", current, order)
     samples = rd.combine_table("timing_samples", current, order)
     rd.finish("timing_samples", samples)
-    sol_table = results.merge_timings(rd.combine_table("solutions", current, order), tim)
-    rd.finish("solutions", sol_table)
+    rows = combine.write_solutions(rd, current, order, tim)  # streamed: the rows are not held in memory
     rd.finish("timings", tim)
     rd.finish("invariance", inv)
-    sol = sol_table.to_pandas()
     expected = sum(len(plan.sets[m.set]) for m in plan.methods)
-    complete = not failures and len(sol) == expected
+    complete = not failures and rows == expected
     if complete:
         rd.remove_chunks()
     durations["combine_s"] = time.perf_counter() - t0
     durations["total_s"] = time.perf_counter() - t_start
     info["state"] = "complete" if complete else "incomplete"
-    info["rows"] = {"solutions": len(sol), "expected": expected, "timings": len(tim), "invariance": len(inv)}
+    info["rows"] = {"solutions": rows, "expected": expected, "timings": len(tim), "invariance": len(inv)}
     info["durations"] = {k: round(v, 3) for k, v in durations.items()}
     info["failures"] = failures
     info["work_seconds"] = {kind: {name: {k: round(v, 4) for k, v in per.items()} for name, per in sets.items()}
@@ -315,7 +313,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     info["finished"] = results.now()
     rd.write_run(info)
     phase("done")
-    loaded = results.RunResults(rd.path, info, sol, tim, inv, samples.to_pandas())
+    loaded = results.RunResults(rd.path, info, None, tim, inv, samples.to_pandas(), rows=rows)
     return RunOutcome(rd.path, plan, loaded, durations, failures, plan.notes)
 
 

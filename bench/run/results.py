@@ -420,15 +420,24 @@ def merge_timings(solutions: pa.Table | pd.DataFrame, timings: pd.DataFrame) -> 
 
 @dataclass
 class RunResults:
-    """A finished (or interrupted) run: ``run`` is run.json; the frames follow the schemas of this module."""
+    """A finished (or interrupted) run: ``run`` is run.json; the frames follow the schemas of this module.
+    ``solutions`` is read from ``solutions.parquet`` when first used, if it was not given (a large run's
+    rows stay on disk until a caller asks for them)."""
 
     path: Path
     run: dict[str, Any]
-    solutions: pd.DataFrame
+    _solutions: pd.DataFrame | None
     timings: pd.DataFrame
     invariance: pd.DataFrame = field(default_factory=pd.DataFrame)
     timing_samples: pd.DataFrame = field(default_factory=pd.DataFrame)
     damaged: list[str] = field(default_factory=list)  # one line per damaged chunk that was skipped
+    rows: int | None = None  # the number of solution rows, known without reading them
+
+    @property
+    def solutions(self) -> pd.DataFrame:
+        if self._solutions is None:
+            self._solutions = pq.read_table(self.path / SOLUTIONS_FILE).to_pandas()
+        return self._solutions
 
     @property
     def complete(self) -> bool:
@@ -449,9 +458,10 @@ def planned(run: dict[str, Any], where: str) -> list[tuple[str, str, str]]:
     return out
 
 
-def load(run_dir) -> RunResults:
+def load(run_dir, columns: list[str] | None = None) -> RunResults:
     """Read a run directory. An interrupted run (no final files yet) is read from its chunks; damaged chunks
-    are skipped and listed in ``damaged``."""
+    are skipped and listed in ``damaged``. ``columns``: read only these solution columns of a finished run
+    (the report and ``compare`` need neither the messages nor the eps columns)."""
     rd = RunDirectory(run_dir)
     if not rd.path.is_dir():
         raise ResultsError(f"results directory {str(rd.path)!r}: does not exist")
@@ -460,7 +470,15 @@ def load(run_dir) -> RunResults:
     current = {(s, k): h for s, k, h in entries} or None
     order = [(s, k) for s, k, _ in entries]
     frames = {}
+    final = rd.path / SOLUTIONS_FILE
     for kind in KINDS:
+        if kind == "solutions" and columns is not None and final.exists() and not rd.chunk_files(kind):
+            try:  # a finished run: its final file is combined already
+                frames[kind] = pq.read_table(final, columns=[c for c in SOLUTION_COLUMNS if c in columns]).to_pandas()
+            except (pa.ArrowException, OSError) as exc:
+                raise ResultsError(f"{rd._where(final)} is damaged ({type(exc).__name__}: {exc}); move it away "
+                                   f"(ldbench run --resume then solves its rows again)") from None
+            continue
         frames[kind] = rd.combine(kind, current, order)
     damaged = [f"results directory {str(rd.path)!r}: {p.relative_to(rd.path)} is damaged ({why}); skipped"
                for p, why in sorted(rd.damaged.items())]

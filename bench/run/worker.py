@@ -290,7 +290,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
     todo = np.asarray(task.todo)
     with memory_cap(limits.memory_mb):  # the method's calls only: grading below is the harness's business
         found = None
-        if task.batch and _batchable(method, task, len(payload.pset), limits):
+        if task.batch and _batchable(method, task, payload.pset, payload.runs):
             found = solve_batched(method, payload.pset, payload.runs, limits, task.streak, g, prints)
             if found is None:
                 payload = pickle.loads(blob)  # per-call solves on a copy the batch call never had
@@ -307,11 +307,20 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
     return TaskResult(task.kind, frame, task.units, 0.0, streak=streak)
 
 
-def _batchable(method: Method, task: Task, n: int, limits: Limits) -> bool:
-    """Whether a piece may go through ``solve_batch``: the method declares ``batch``, and every row of the piece
-    is to be solved (none forced or resumed, no streak of timeouts that could skip rows)."""
-    return ("batch" in getattr(method, "capabilities", ()) and not task.forced and len(task.todo) == n and n > 0
-            and task.streak.count == 0)
+def _batchable(method: Method, task: Task, pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
+    """Whether a piece may go through ``solve_batch``: the method declares ``batch``, every row of the piece
+    is to be solved (none forced or resumed, no streak of timeouts that could skip rows), and the batch's
+    runs are the piece's: ``solve_batch`` resets at each change of name (``ProblemSet.trajectories``), the
+    per-call path before each run, so a set that repeats a name outside a trajectory (``near-infeasible``,
+    ``share``) would be warm-started across instances that per call are solved from a reset."""
+    n = len(pset)
+    if not ("batch" in getattr(method, "capabilities", ()) and not task.forced and len(task.todo) == n and n > 0
+            and task.streak.count == 0):
+        return False
+    names = pset.names
+    changes = np.flatnonzero(names[1:] != names[:-1]) + 1
+    starts = [int(run[0]) for run in runs]
+    return starts == [0, *changes.tolist()] and len(set(names.tolist())) == len(starts)
 
 
 def _batch_contract(sol, n: int) -> bool:
