@@ -34,7 +34,7 @@ from ldbench.bench import ConfigError
 from . import guard, worker
 from .config import EXECUTORS
 from .guard import PHASES, Limits, describe_exit
-from .plan import DIED, Task
+from .plan import DIED, Blob, Task
 from .worker import run_task
 
 DEFAULT_EXECUTOR = "process"
@@ -339,7 +339,10 @@ class _Dask:
         if self.cluster is not None:
             self.cluster.close()
 
-    def put(self, blob: bytes):
+    def put(self, blob):
+        if isinstance(blob, Blob):  # pickled here once; the cluster keeps it from now on
+            data, blob.value = blob.get(), None
+            return self.client.scatter(data, broadcast=False, hash=False)
         return self.client.scatter(blob, broadcast=False, hash=False)
 
     def map(self, calls: list[tuple], before: Callable | None = None, workers: int | None = None):

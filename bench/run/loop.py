@@ -48,7 +48,7 @@ from . import combine, guard, inflight, results, timing, worker
 from .config import RunConfig
 from .executors import DEFAULT_EXECUTOR, make_executor
 from .lock import RunLock
-from .plan import DIED, Plan, Streak, Task, TimingSpec, make_plan, pending_work
+from .plan import DIED, Blob, Plan, Streak, Task, TimingSpec, make_plan, pending_work
 
 
 @dataclass
@@ -143,7 +143,7 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
         jobs: int | None = None, scheduler: str | None = None, plugins: Iterable[str] = (),
         progress: bool | None = None, note: Callable[[str], None] | None = None,
         results_root: str | Path = "results", phase: Callable[[str], None] | None = None,
-        batch: bool = True) -> RunOutcome:
+        batch: bool = True, worker_pieces: bool | None = None) -> RunOutcome:
     """Run ``config`` into the directory ``out`` (default: a new ``results/<date>-<time>-<config>``).
 
     ``resume`` continues the run in ``out`` (which must hold a run of the same configuration), skipping rows
@@ -152,7 +152,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
     cannot be written; whatever was written before stays. ``phase(name)`` is called as each phase starts
     (``build``, ``reference``, ``accuracy``, ``timing``, ``combine``, then ``done``), for ``ldbench scale``.
     ``batch=False`` solves every piece call by call (the rows are the same; ``ldbench scale`` and the tests
-    compare the two paths).
+    compare the two paths). ``worker_pieces``: the workers build the sets' pieces and their reference
+    (default: with ``dask``, for sets that can be built piece by piece, when timing and invariance are off).
     """
     say = note or (lambda text: print(text, file=sys.stderr))
     kind = executor or config.executor or DEFAULT_EXECUTOR
@@ -175,7 +176,7 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
     try:
         with guard.watch_user_interrupt():
             return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say, phase or (lambda name: None),
-                        batch)
+                        batch, worker_pieces)
     except BaseException:
         if created and not (path / results.RUN_FILE).exists():  # nothing of a run was written: leave no trace
             lock.release()
@@ -189,7 +190,7 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
 
 def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | None,
          scheduler: str | None, plugins: tuple[str, ...], progress: bool | None, say, phase,
-         batch: bool = True) -> RunOutcome:
+         batch: bool = True, worker_pieces: bool | None = None) -> RunOutcome:
     t_start = time.perf_counter()
     durations: dict[str, float] = {}
     rd = results.RunDirectory(path)
@@ -205,7 +206,11 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
             raise ConfigError(f"--out {str(rd.path)!r} holds a run already; use --resume or another directory")
         info = {"format": "ldbench-run-1", "identity": identity}
     rd.create()
-    plan = make_plan(config, plugins, note=say, timer=durations, phase=phase)
+    # With dask, the workers build the pieces of a set that can be built piece by piece, and compute their
+    # share of its reference; the timing and invariance samples need the instances in the driver.
+    pieces = kind == "dask" if worker_pieces is None else worker_pieces
+    pieces = pieces and not config.timing.enabled and not config.invariance.enabled
+    plan = make_plan(config, plugins, note=say, timer=durations, phase=phase, worker_pieces=pieces)
     prov = results.provenance()
     info.setdefault("created", prov["date"])  # provenance is gathered once: the package versions are slow to read
     info.update({
@@ -263,6 +268,8 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                     calls.append((task, handles[task.payload], plan.plugins, limits))
                 for i, res, exc in ex.map(calls, with_streak):
                     task = calls[i][0]
+                    if isinstance(blobs[task.payload], Blob):
+                        blobs[task.payload].done()  # its pickle goes once every method of the piece is done
                     if exc is not None:
                         failures.append(f"{task.kind} {task.set} {task.key}: {type(exc).__name__}: {exc}")
                         bar.write(f"ldbench: piece of work failed: {failures[-1]}")

@@ -74,11 +74,35 @@ def _family(spec: str) -> str:
     return methods.registry.parse(spec)[0]
 
 
+class PieceSet:
+    """A set the driver does not build: its workers build their pieces (``problems.get_slice``) and compute
+    their share of the reference. Known here: name, options and size, and that it is not a trajectory set."""
+
+    is_trajectory = False
+
+    def __init__(self, name: str, options: dict, size: int) -> None:
+        self.name, self.options, self.size = name, dict(options), int(size)
+
+    def __len__(self) -> int:
+        return self.size
+
+
+def _pieces_possible(name: str, options: dict) -> bool:
+    """Whether workers can build pieces of the set on their own: its module builds a piece without the rest
+    (``build_slice``) and the set is not a trajectory set (a trajectory is never split)."""
+    if getattr(problems.set_info(name).module, "build_slice", None) is None:
+        return False
+    n = problems.set_size(name, **options)
+    return n == 0 or not problems.get_slice(name, 0, 1, **options).is_trajectory
+
+
 def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference: bool = True,
               note: Callable[[str], None] | None = None, timer: dict | None = None,
-              phase: Callable[[str], None] | None = None) -> Plan:
+              phase: Callable[[str], None] | None = None, worker_pieces: bool = False) -> Plan:
     """Resolve ``config`` into sets and configured methods (``MethodError`` / ``ConfigError`` on bad names);
-    ``phase("build")`` and ``phase("reference")`` are called as those parts start."""
+    ``phase("build")`` and ``phase("reference")`` are called as those parts start. ``worker_pieces``: a set
+    that workers can build piece by piece (``_pieces_possible``) is left to them (a ``PieceSet``), reference
+    included."""
     phase = phase or (lambda name: None)
     plugins = tuple(str(Path(p).expanduser().resolve()) for p in plugins)
     registry = methods.discover(plugins)
@@ -117,7 +141,9 @@ def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference:
     # Sets are built once the method strings are known to be good (a typo should not cost the build).
     phase("build")
     t0 = time.perf_counter()
-    sets = {spec.name: problems.get_set(spec.name, **spec.options) for spec in config.sets}
+    sets = {spec.name: (PieceSet(spec.name, spec.options, problems.set_size(spec.name, **spec.options))
+                        if worker_pieces and _pieces_possible(spec.name, spec.options)
+                        else problems.get_set(spec.name, **spec.options)) for spec in config.sets}
     for name, pset in sets.items():
         if len(pset) > config.limits.instances:  # a set whose module could not say its size in advance
             raise ConfigError(f"set {name!r} has {len(pset)} instances; the limit is {config.limits.instances} "
@@ -129,7 +155,7 @@ def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference:
         phase("reference")
         t0 = time.perf_counter()
         for name in sets:
-            if any(m.set == name for m in planned):
+            if any(m.set == name for m in planned) and not isinstance(sets[name], PieceSet):
                 references[name] = reference.get_reference(sets[name])
         if timer is not None:
             timer["reference_s"] = time.perf_counter() - t0
@@ -147,6 +173,9 @@ def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarr
     """The set cut into chunks of runs (index arrays solved in order with ``reset`` before each run):
     every instance its own run, or for a trajectory set every trajectory; a chunk holds whole runs, up to
     ``chunk_size`` instances (a longer trajectory is one chunk by itself)."""
+    if isinstance(pset, PieceSet):
+        return [[np.array([i]) for i in range(a, min(a + chunk_size, len(pset)))]
+                for a in range(0, len(pset), chunk_size)]
     if pset.is_trajectory:
         runs = [idx for _, idx in pset.trajectories()]
     else:
@@ -169,10 +198,12 @@ def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarr
 class Payload:
     """What a worker needs for one chunk of a set, pickled once and shared by every method of the set."""
 
-    pset: problems.ProblemSet        # the chunk's instances (positions 0..k-1)
+    pset: problems.ProblemSet | None  # the chunk's instances (positions 0..k-1)
     indices: np.ndarray              # their indices in the whole set
     runs: list[np.ndarray]           # runs as positions into ``pset``
     reference: metrics.ReferenceArrays | None
+    # (set name, options, start, stop): the worker builds the instances and their reference (a PieceSet)
+    recipe: tuple | None = None
 
 
 DIED = "worker process died"  # the start of the message of a row whose solve ended its worker process
@@ -269,6 +300,35 @@ def _blob(value) -> bytes:
     return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
 
 
+class Blob:
+    """A payload of a piece of work, pickled when it is first handed out and dropped when the last method
+    that uses it is done (``done``), so that the driver holds the pickles of the pieces in flight, not of
+    the run. It pickles as its bytes: a worker process receives ``bytes``."""
+
+    def __init__(self, make: Callable[[], bytes]) -> None:
+        self.make = make
+        self.value: bytes | None = None
+        self.users = 0
+
+    def get(self) -> bytes:
+        if self.value is None:
+            self.value = self.make()
+        return self.value
+
+    def done(self) -> None:
+        self.users -= 1
+        if self.users <= 0:
+            self.value = None
+
+    def __reduce__(self):
+        return bytes, (self.get(),)
+
+
+def _piece_blob(pset: problems.ProblemSet, idx: np.ndarray, runs: list[np.ndarray],
+                ref_all: metrics.ReferenceArrays | None) -> bytes:
+    return _blob(Payload(_derived(pset[idx]), idx, runs, None if ref_all is None else ref_all.take(idx)))
+
+
 def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict | None = None,
                  per_call: set | frozenset = frozenset(), batch: bool = True):
     """The pieces of work not done yet: solve calls, invariance calls, timing calls (each ``(Task, None)``)
@@ -300,9 +360,14 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
                 continue
             position = {int(i): k for k, i in enumerate(idx)}
             local_runs = [np.array([position[int(i)] for i in run]) for run in runs]
-            sub_ref = None if ref_all is None else ref_all.take(idx)
             bid = len(blobs)
-            blobs[bid] = _blob(Payload(_derived(pset[idx]), idx, local_runs, sub_ref))
+            if isinstance(pset, PieceSet):  # a recipe of a few bytes, not the instances
+                recipe = (name, pset.options, int(idx[0]), int(idx[-1]) + 1)
+                blobs[bid] = _blob(Payload(None, idx, local_runs, None, recipe))
+            else:
+                blobs[bid] = Blob(functools.partial(_piece_blob, pset, idx, local_runs, ref_all))
+            if isinstance(blobs[bid], Blob):
+                blobs[bid].users = len(todo_by_method)
             for pm, todo in todo_by_method:
                 task = Task("solve", name, pm.spec, pm.index, pm.key, pm.hash, bid, token, todo, len(todo),
                             instances=idx, batch=batch and (name, pm.key) not in per_call)

@@ -25,13 +25,13 @@ import warnings
 import numpy as np
 
 from ldbench import methods, problems
-from ldbench.bench.grade import invariance, metrics
+from ldbench.bench.grade import invariance, metrics, reference
 from ldbench.methods import BatchSolution, Method, Solution
 
 from . import results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
-from .plan import Streak, Task, TaskResult, TimingPayload
+from .plan import Blob, Payload, Streak, Task, TaskResult, TimingPayload, _derived
 
 _WORKER_METHODS: dict[tuple[tuple[str, ...], str, int, str], Method] = {}
 _GRADING: dict[tuple[str, int], object] = {}
@@ -269,6 +269,8 @@ def run_task(task: Task, blob: bytes, plugins: tuple[str, ...], limits: Limits, 
     """Execute one piece of work (in a worker or in the main process). ``blob`` is the pickled payload;
     ``report`` and ``heartbeat`` as in ``solve_runs`` and ``guard``."""
     t0 = time.perf_counter()
+    if isinstance(blob, Blob):  # the serial executor hands the driver's payload over as it is
+        blob = blob.get()
     method = _worker_method(plugins, task.spec, task.index, task.hash)
     if task.kind == "timing":  # timed from a fresh object, as a user's program would start (cold prepare)
         method = methods.registry.configuration(task.spec, task.index)
@@ -284,7 +286,31 @@ def run_task(task: Task, blob: bytes, plugins: tuple[str, ...], limits: Limits, 
     return result
 
 
+_BUILT: dict[tuple[str, int], bytes] = {}
+
+
+def _built(task: Task, blob: bytes) -> bytes:
+    """The payload with its instances: a recipe (``Payload.recipe``) is built here, once per worker for
+    every method of the piece: the instances with ``problems.get_slice`` (bit-identical to the same
+    instances of the whole set) and their reference with ``reference.compute_reference``."""
+    key = (task.token, task.payload)
+    if key in _BUILT:
+        return _BUILT[key]
+    payload = pickle.loads(blob)
+    if payload.recipe is None:
+        return blob
+    name, options, start, stop = payload.recipe
+    pset = _derived(problems.get_slice(name, start, stop, **options))
+    ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
+    built = pickle.dumps(Payload(pset, payload.indices, payload.runs, ref), protocol=pickle.HIGHEST_PROTOCOL)
+    if len(_BUILT) >= 4:
+        _BUILT.pop(next(iter(_BUILT)))
+    _BUILT[key] = built
+    return built
+
+
 def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guard, report) -> TaskResult:
+    blob = _built(task, blob)
     graded, prints = _grading_copy(task, blob)
     payload = pickle.loads(blob)  # the method's own copy
     todo = np.asarray(task.todo)
