@@ -1,0 +1,63 @@
+"""Workers that build their own pieces of a set (``problems.get_slice``) and compute their share of its
+reference give the rows of a run whose driver built the set and its reference."""
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ldbench import problems
+from ldbench.bench.run import loop, plan
+from ldbench.bench.run.config import load_config
+
+METHODS = ["s-inverse", "pinv", "s-inverse-qp", "qp-qpsolvers"]
+
+
+def _config(sets):
+    config = load_config("default").with_overrides(sets=sets, methods=METHODS, no_timing=True, no_invariance=True)
+    return replace(config, chunk_size=64)
+
+
+def _rows(out) -> pd.DataFrame:
+    assert out.complete
+    return out.results.solutions.sort_values(["set", "method_key", "instance"]).reset_index(drop=True)
+
+
+@pytest.fixture
+def sliceable(monkeypatch):
+    """``random`` with a ``build_slice`` of its own (the cut of the whole set), so that it qualifies for pieces
+    built by workers however its module builds it."""
+    module = problems.set_info("random").module
+    if getattr(module, "build_slice", None) is None:
+        monkeypatch.setattr(module, "build_slice", lambda start, stop, **options: module.build(**options)[start:stop],
+                            raising=False)
+    return module
+
+
+def test_pieces_built_by_the_worker_give_the_rows_of_pieces_built_by_the_driver(tmp_path, sliceable):
+    config = _config(["random[size=150]", "beam", "lift[rate=20]"])
+    built = loop.run(config, tmp_path / "driver", executor="serial", progress=False, note=lambda t: None)
+    pieces = loop.run(config, tmp_path / "workers", executor="serial", progress=False, note=lambda t: None,
+                      worker_pieces=True)
+    kinds = {name: type(s).__name__ for name, s in plan.make_plan(config, with_reference=False,
+                                                                   worker_pieces=True).sets.items()}
+    assert kinds["random"] == "PieceSet" and kinds["lift"] == "ProblemSet"  # a trajectory set is built whole
+    a, b = _rows(built), _rows(pieces)
+    pd.testing.assert_frame_equal(a.drop(columns=["method_hash"]), b.drop(columns=["method_hash"]))
+    assert (a.ref_gap.notna()).any()  # the reference the workers computed grades the rows
+
+
+def test_a_piece_set_is_cut_into_index_ranges():
+    chunks = plan.chunk_runs(plan.PieceSet("random", {"size": 10}, 10), 4)
+    assert [np.concatenate(c).tolist() for c in chunks] == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9]]
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_gives_the_rows_of_the_serial_executor(tmp_path):
+    pytest.importorskip("distributed")
+    config = _config(["random[size=150]", "beam"])
+    serial = loop.run(config, tmp_path / "serial", executor="serial", progress=False, note=lambda t: None)
+    dask = loop.run(config, tmp_path / "dask", executor="dask", jobs=2, progress=False, note=lambda t: None)
+    assert dask.results.run["executor"] == "dask"
+    pd.testing.assert_frame_equal(_rows(serial), _rows(dask))
