@@ -88,11 +88,27 @@ def set_fingerprint(pset: Any) -> tuple[list, list]:
     the ``fingerprint`` of every instance of a ``problems`` sequence (as of an instance on its own), so that
     a batch call is watched as closely as the calls of one instance."""
     state = vars(pset)
+    if isinstance(state.get("_columns"), dict):
+        # A set kept as columns: they are its instances; the views it makes of them on demand, the caches
+        # and the properties derived from the columns are not its state.
+        state = {k: state[k] for k in ("name", "options", "meta", "_columns") if k in state}
     items = state.get("problems")
     each = [fingerprint(p) for p in items] if type(items) in (tuple, list) else []
     own = [("__class__", (type(pset),))]
     _fields(((k, v) for k, v in state.items() if not (each and k == "problems")), "", own, 0)
+    # Instances a set keeps of its own (views of its arrays, made on demand and cached) are not its state:
+    # their data is the set's arrays, which are recorded; that one was made during a call is no change.
+    views = tuple(name for name, token in own if len(token) == 1 and _is_instance(token[0]))
+    if views:
+        own = [(name, token) for name, token in own
+               if not any(name == v or name.startswith((v + ".", v + "[")) for v in views)]
     return own, each
+
+
+def _is_instance(cls: type) -> bool:
+    from ldbench.problems import LoadProblem
+
+    return isinstance(cls, type) and issubclass(cls, LoadProblem)
 
 
 def set_changes(before: tuple[list, list], pset: Any) -> list[str]:
