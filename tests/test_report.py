@@ -112,8 +112,10 @@ def test_every_link_and_image_in_markdown_resolves(run_dir, markdown):
 
 def test_html_is_one_self_contained_file(run_dir):
     page = (run_dir / "report.html").read_text(encoding="utf-8")
-    assert "<script" not in page and "<link" not in page and "<img" not in page
+    assert page.count("<script") == 1 and "<script>" in page, "one inline script (sorting), nothing loaded"
+    assert "<link" not in page and "<img" not in page and " src=" not in page
     assert not re.search(r'(src|href)="(https?:)?//', page)
+    assert "import(" not in page and "fetch(" not in page and "XMLHttpRequest" not in page
     assert page.count("<figure") == len(list((run_dir / "figures").glob("*.svg")))
     ids = re.findall(r'\bid="([^"]+)"', page)
     assert len(ids) == len(set(ids)), "inlined figures must not share element ids"
@@ -129,7 +131,7 @@ def test_report_is_deterministic(run_dir, tmp_path):
 # --- the sections ---------------------------------------------------------------------------------------
 
 def test_sections_present_for_the_data_of_the_run(markdown):
-    for title in ("Provenance", "Summary per set", "Speed", "Performance profiles", "Singularity and stress sweeps",
+    for title in ("Findings", "Appendix: provenance", "Summary per set", "Speed", "Performance profiles", "Singularity and stress sweeps",
                   "Trajectories", "Load sharing", "Commanded internal load", "Internal loading", "Invariance",
                   "Physical validation", "Notes"):
         _section(markdown, title)
@@ -140,14 +142,14 @@ def test_sections_without_data_are_left_out(loaded, tmp_path):
                                loaded.timings[loaded.timings["set"] == "beam"], pd.DataFrame())
     _, _, sections = report.build(only_beam, tmp_path)
     titles = [s.title for s in sections]
-    assert "Provenance" in titles and "Summary per set" in titles
+    assert "Appendix: provenance" in titles and "Summary per set" in titles
     for absent in ("Performance profiles", "Singularity and stress sweeps", "Trajectories", "Load sharing",
                    "Invariance", "Physical validation"):
         assert absent not in titles
 
 
 def test_provenance_names_commit_machine_and_every_method_setting(markdown, loaded):
-    text = _section(markdown, "Provenance")
+    text = _section(markdown, "Appendix: provenance")
     assert "commit" in text and "machine" in text and "`numpy`" in text
     rows = _table_rows(text, "Method configurations and the settings they ran with")
     assert [r[0].strip("`") for r in rows] == loaded.method_keys
@@ -384,3 +386,51 @@ def test_a_speed_note_names_the_failure_penalty_when_it_makes_a_method_slowest(l
     notes = " ".join(_notes_speed(Context(run, figures.Palette(run.method_keys), tmp_path)))
     assert "`pinv`, whose shifted geometric mean is" in notes
     assert "100.0 % of its answers are not honest" in notes and "failure penalty (10 x the slowest" in notes
+
+
+# --- findings ------------------------------------------------------------------------------------------
+
+def test_findings_open_the_report_each_with_a_number_and_a_link(markdown):
+    lines = markdown.splitlines()
+    assert lines[0].startswith("# ldbench report") and lines[2] and lines[4] == "## Findings"
+    items = [line for line in _section(markdown, "Findings").splitlines() if line.startswith("- ")]
+    assert 4 <= len(items) <= 10
+    anchors = {render._md_anchor(h) for h in re.findall(r"^## (.+)$", markdown, re.M)}
+    for item in items:
+        assert re.search(r"\d", item), item
+        link = re.search(r"\(\[[^]]+\]\(#([^)]+)\)\)$", item)
+        assert link and link.group(1) in anchors, item
+    assert markdown.index("## Appendix: provenance") > markdown.index("## Notes")
+
+
+def test_per_call_finding_quotes_the_timings(markdown, loaded):
+    t = loaded.timings[loaded.timings["set"] == "random"].set_index("method_key")
+    text = _section(markdown, "Findings")
+    assert f"Per call on `random`, `s-inverse-qp` takes a median {document.fmt(t.loc['s-inverse-qp', 'solve_us'])} µs" in text
+    ratio = t.loc["qp-osqp", "solve_us"] / t.loc["s-inverse-qp", "solve_us"]
+    assert f"{document.fmt(ratio)}x" in text  # qp-osqp is the only other honest, limit-respecting answer there
+
+
+def test_findings_hooks_are_collected_from_the_section_modules(loaded, tmp_path, monkeypatch):
+    from ldbench.bench.report import sections
+    from ldbench.bench.report.document import Finding
+    from ldbench.bench.report.sections import invariance as inv_module
+
+    hooks = sections.finding_hooks()
+    names = [h.__module__.rsplit(".", 1)[1] for h in hooks]
+    assert names[:2] == ["summary", "sweeps"] and "internal_loading" in names and "closed_loop" in names
+    monkeypatch.setattr(inv_module, "findings", lambda ctx: [Finding("Invariance says 42.", "invariance"),
+                                                             Finding("Nowhere 7.", "no-such-section")], raising=False)
+    _, _, built = report.build(loaded, tmp_path)
+    assert built[0].title == "Findings"
+    texts = [f.text for f in built[0].blocks[0].items]
+    assert "Invariance says 42." in texts and "Nowhere 7." not in texts
+
+
+def test_speed_rankings_count_an_answer_outside_the_limits_as_a_failure():
+    rows = pd.DataFrame({"instance": [0, 0, 1, 1], "method_key": ["a", "b", "a", "b"],
+                         "status": ["solved", "solved", "infeasible", "solved"],
+                         "honest": [True, True, True, True], "within_limits": [False, True, False, True]})
+    failed = stats._failures(rows)
+    assert bool(failed.loc[0, "a"]) and not bool(failed.loc[0, "b"])
+    assert not bool(failed.loc[1, "a"])  # an honest infeasible verdict is not a broken limit

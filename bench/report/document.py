@@ -39,6 +39,29 @@ class Fig:
 
 
 @dataclass
+class Finding:
+    """One sentence of the report's "Findings": what the run found, with its number, and the anchor of the
+    section that shows it (``Section.anchor``; a finding whose section is not in the report is left out)."""
+
+    text: str
+    section: str
+
+
+@dataclass
+class Findings:
+    items: list[Finding]
+
+
+@dataclass
+class Details:
+    """A collapsed block (HTML ``<details>``; in Markdown a link to ``path`` instead): ``table`` under ``summary``."""
+
+    summary: str
+    table: "Table"
+    path: str = ""  # a file next to the report with the same data (relative to the report)
+
+
+@dataclass
 class Section:
     anchor: str
     title: str

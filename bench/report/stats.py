@@ -86,9 +86,12 @@ def instance_times(rows: pd.DataFrame, samples: pd.DataFrame | None = None) -> I
 
 
 def _failures(rows: pd.DataFrame) -> pd.DataFrame:
-    """(instances x methods) True where the answer is not honest (DESIGN section 5)."""
-    honest = rows.pivot_table(index="instance", columns="method_key", values="honest", aggfunc="first")
-    return ~honest.fillna(False).astype(bool)
+    """(instances x methods) True where the answer fails: it is not honest (DESIGN section 5), or it is
+    ``solved`` but breaks a limit of its instance (an answer outside the limits counts as a failure in every
+    speed ranking, whether or not the method claims to honour them)."""
+    good = rows["honest"].astype(bool) & (rows["within_limits"].astype(bool) | ~rows["status"].eq("solved"))
+    frame = rows.assign(_good=good).pivot_table(index="instance", columns="method_key", values="_good", aggfunc="first")
+    return ~frame.fillna(False).astype(bool)
 
 
 @dataclass

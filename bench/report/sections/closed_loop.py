@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ldbench.bench.report import figures as figs
-from ldbench.bench.report.document import Bullets, Heading, Para, Section, Table, code, fmt, pct
+from ldbench.bench.report.document import Bullets, Finding, Heading, Para, Section, Table, code, fmt, pct
 from ldbench.bench.report.sections.context import Context
 from ldbench.bench.report.stats import closed_loop_summary
 
@@ -177,3 +177,26 @@ def _findings(summary, meta: dict) -> list[str]:
                    f"is multiplied by {fmt(ratio['ns'])} in the non-squeezing definition (ns) and by "
                    f"{fmt(ratio['vs'])} in the virtual stick's (vs).")
     return out
+
+
+def findings(ctx: Context) -> list[Finding]:
+    """Tracking error over every closed-loop episode, and which methods saturate a drive where."""
+    frame = ctx.run.simulation
+    if frame is None or frame.empty:
+        return []
+    summary = closed_loop_summary(frame)
+    scenarios = list(dict.fromkeys(summary["scenario"]))
+    keys = sorted(summary["method_key"].unique())
+    best = summary.loc[summary["pos_rms"].idxmin()]
+    worst = summary.loc[summary["pos_rms"].idxmax()]
+    text = (f"In closed loop ({len(keys)} methods on {len(scenarios)} scenario{'s' if len(scenarios) != 1 else ''}), "
+            f"the RMS position error of the box ranges from {fmt(best['pos_rms'])} m (`{best['method_key']}` on "
+            f"`{best['scenario']}`) to {fmt(worst['pos_rms'])} m (`{worst['method_key']}` on `{worst['scenario']}`)")
+    sat = summary[summary["saturated"] > 0]
+    if len(sat):
+        top = sat.loc[sat["saturated"].idxmax()]
+        text += (f"; {sat['method_key'].nunique()} of {len(keys)} methods saturate a drive somewhere, most "
+                 f"`{top['method_key']}` on {pct(top['saturated'])} % of the steps of `{top['scenario']}`")
+    else:
+        text += "; no method saturates a drive"
+    return [Finding(text + ".", "closed-loop")]

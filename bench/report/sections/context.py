@@ -19,6 +19,7 @@ class Context:
     run: RunData
     palette: figs.Palette
     figure_dir: Path
+    out_dir: Path | None = None  # the report's directory (tables/ goes there)
     summaries: dict[str, pd.DataFrame] = field(default_factory=dict)
     breakdowns: dict[str, dict[str, Breakdown]] = field(default_factory=dict)
     rates: dict[str, pd.DataFrame] = field(default_factory=dict)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ldbench.bench.report import figures as figs
-from ldbench.bench.report.document import Heading, Para, Section, Table, code, fmt, num
+from ldbench.bench.report.document import Finding, Heading, Para, Section, Table, code, fmt, num
 from ldbench.bench.report.sections.context import Context
 from ldbench.bench.report.stats import INTERNAL_FREE_TOL, internal_summary
 
@@ -99,3 +99,42 @@ def section_internal_loading(ctx: Context) -> Section | None:
         blocks.append(Table(["method", *[h for _, h in COLUMNS], "free under"], rows,
                             [False] + [True] * len(COLUMNS) + [False]))
     return Section("internal-loading", "Internal loading", blocks)
+
+
+DEFINITION_NAMES = {"ns": "the non-squeezing definition (ns, Erhart and Hirche)",
+                    "vs": "the virtual stick (vs, the paper's eps at c1 = 1/2)"}
+
+
+def findings(ctx: Context) -> list[Finding]:
+    """Under each definition, the methods that are internal-force free on every set they ran on, and one set
+    where the two definitions reverse each other's verdict, with its numbers."""
+    if "ns_force" not in ctx.run.solutions:
+        return []
+    summaries = {n: internal_summary(ctx.rows(n)) for n in ctx.run.sets}
+    summaries = {n: s for n, s in summaries.items() if not s.empty}
+    if not summaries:
+        return []
+    keys = sorted(set().union(*(set(s.index) for s in summaries.values())))
+    parts = []
+    for name in ("ns", "vs"):
+        free = [k for k in keys if all(bool(s.loc[k, f"free_{name}"]) for s in summaries.values() if k in s.index)]
+        if free:
+            who = ", ".join(f"`{k}`" for k in free[:4]) + (f" and {len(free) - 4} more" if len(free) > 4 else "")
+            parts.append(f"under {DEFINITION_NAMES[name]} {who} {'is' if len(free) == 1 else 'are'} free of internal "
+                         f"loading on every set {'it' if len(free) == 1 else 'they'} ran on")
+        else:
+            parts.append(f"under {DEFINITION_NAMES[name]} none is free on every set")
+    text = (f"Internal loading depends on its definition (every solved answer within {num(INTERNAL_FREE_TOL)} N "
+            f"and N·m counts as free): " + "; ".join(parts)
+            + " (the virtual link of Williams and Khatib, vl, is zero exactly where ns is)")
+    for set_name, s in summaries.items():
+        vs_only = s[s["free_vs"] & ~s["free_ns"]]
+        ns_only = s[s["free_ns"] & ~s["free_vs"]]
+        if len(vs_only) and len(ns_only):
+            a, ra = vs_only.index[0], vs_only.iloc[0]
+            b, rb = ns_only.index[0], ns_only.iloc[0]
+            text += (f"; on `{set_name}` they reverse each other: `{a}` is free under vs but carries a median "
+                     f"ns_torque of {fmt(ra['ns_torque_median'])} N·m, `{b}` is free under ns but carries a median "
+                     f"vs_torque of {fmt(rb['vs_torque_median'])} N·m")
+            break
+    return [Finding(text + ".", "internal-loading")]

@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from ldbench.bench.report import profiles
-from ldbench.bench.report.document import Bullets, Para, Section, fmt, num, pct, sweep_value
+from ldbench.bench.report.document import Bullets, Finding, Para, Section, fmt, num, pct, sweep_value
 from ldbench.bench.report.sections.context import Context
 from ldbench.bench.report.sections.sweeps import _sweep_label
 from ldbench.bench.report.stats import (INTERNAL_DEFINITIONS, INTERNAL_FREE_TOL, MIN_NORM_KEYS, _median,
@@ -265,10 +265,57 @@ def _notes_utilisation(ctx: Context) -> list[str]:
     return notes
 
 
+WARNING_MARK = "warnings: "  # how the runner appends the warnings a call raised to the row's message
+
+
+def warning_counts(ctx: Context) -> dict[str, tuple[int, int, str]]:
+    """Per method configuration with solver warnings: (rows with a warning, rows, the most frequent warning)."""
+    sol = ctx.run.solutions
+    if sol.empty or "message" not in sol:
+        return {}
+    marked = sol["message"].fillna("").astype(str).str.contains(WARNING_MARK, regex=False)
+    out = {}
+    for key, g in sol[marked].groupby("method_key"):
+        texts = g["message"].astype(str).str.split(WARNING_MARK, n=1).str[1].str.split("; ").explode()
+        out[key] = (len(g), int((sol["method_key"] == key).sum()), str(texts.value_counts().index[0]))
+    return out
+
+
+def _notes_warnings(ctx: Context) -> list[str]:
+    counts = warning_counts(ctx)
+    if not counts:
+        return []
+    parts = "; ".join(f"`{k}` on {n} of {total} rows (most often \"{text}\")" for k, (n, total, text) in
+                      sorted(counts.items(), key=lambda kv: -kv[1][0]))
+    return [f"Warnings raised by a method's calls are kept in the row's `message` (after \"{WARNING_MARK.strip()}\"), "
+            f"never printed during the run: {parts}."]
+
+
+def findings(ctx: Context) -> list[Finding]:
+    """Status claims the facts contradict, and the solver warnings of the run."""
+    out = []
+    sol = ctx.run.solutions
+    if "lie" in sol and len(sol):
+        lies = sol[sol["lie"].astype(bool)]
+        if len(lies):
+            per = lies.groupby("method_key").size().sort_values(ascending=False)
+            out.append(Finding(f"{len(per)} method configurations misreport their status on some instances (the facts "
+                               f"contradict the status they return): " + ", ".join(
+                                   f"`{k}` on {n} of {int((sol['method_key'] == k).sum())}" for k, n in per.head(4).items())
+                               + ".", "notes"))
+    counts = warning_counts(ctx)
+    if counts:
+        total = sum(n for n, _, _ in counts.values())
+        top = max(counts, key=lambda k: counts[k][0])
+        out.append(Finding(f"{total} rows of {len(counts)} method configurations carry a solver warning in their "
+                           f"`message`, most `{top}` ({counts[top][0]} rows, \"{counts[top][2]}\").", "notes"))
+    return out
+
+
 def section_notes(ctx: Context) -> Section | None:
     notes = []
     for make in (_notes_speed, _notes_invariance, _notes_limits, _notes_honesty, _notes_breakdown, _notes_internal,
-                 _notes_effort, _notes_utilisation):
+                 _notes_effort, _notes_utilisation, _notes_warnings):
         notes.extend(make(ctx))
     if not notes:
         return None

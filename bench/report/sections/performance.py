@@ -34,7 +34,7 @@ def section_profiles(ctx: Context) -> Section | None:
         "method was within tau times the best method on that instance; its height at tau = 1 is the share of "
         "instances where it was the best, its height at the right edge the share it answered at all, so a curve "
         "higher and further to the left is better (Dolan & Moré 2002). Failures count as infinitely slow (or "
-        f"inaccurate): for time, an answer that is not honest; for accuracy, an answer that is not `solved`, "
+        f"inaccurate): for time, an answer that is not honest or breaks a limit of its instance; for accuracy, an answer that is not `solved`, "
         f"misses `L f = Y` by more than {num(RESIDUAL_LIMIT)} or breaks a limit. Accuracy is |ref_gap| on the "
         f"instances with a certified reference optimum, gaps below {num(GAP_TIE)} counting as ties.")]
     made = False

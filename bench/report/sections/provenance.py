@@ -94,4 +94,4 @@ def section_provenance(ctx: Context) -> Section | None:
     if isinstance(notes, list) and notes:
         blocks.append(Heading("Notes of the run"))
         blocks.append(Bullets([str(n) for n in notes]))
-    return Section("provenance", "Provenance", blocks)
+    return Section("provenance", "Appendix: provenance", blocks)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import pandas as pd
+
 from ldbench.bench.report import profiles
-from ldbench.bench.report.document import Heading, Para, Section, Table, code, fmt, num, pct
+from ldbench.bench.report.document import Finding, Heading, Para, Section, Table, code, fmt, num, pct
 from ldbench.bench.report.sections.context import Context
-from ldbench.bench.report.stats import SPEED_BASELINE, speed_table, time_summary
+from ldbench.bench.report.stats import SPEED_BASELINE, share_sets, speed_table, swept_sets, time_summary
 
 
 def _set_description(name: str) -> str:
@@ -57,7 +60,7 @@ def section_summary(ctx: Context) -> Section | None:
         "percentile over the timed instances; **batch**: one `solve_batch` over the set, per instance "
         f"(methods with a vectorised batch only). **time SGM**: shifted geometric mean of the per-instance solve "
         f"time (shift {num(profiles.TIME_SHIFT_US)} µs) over the instances timed for every method, each failure "
-        f"(an answer that is not honest) charged {num(profiles.FAILURE_PENALTY)} x the slowest successful solve "
+        f"(an answer that is not honest, or `solved` but outside a limit of its instance) charged {num(profiles.FAILURE_PENALTY)} x the slowest successful solve "
         "on the set, divided by the smallest such mean; 1 is the fastest method.")]
     any_rows = False
     measured = True
@@ -107,3 +110,109 @@ def section_speed(ctx: Context) -> Section | None:
                              f"solve / {SPEED_BASELINE}", f"batch / {SPEED_BASELINE}"], rows,
                             [False, True, True, True, True, True]))
     return Section("speed", "Speed", blocks) if len(blocks) > 1 else None
+
+
+# --- findings ----------------------------------------------------------------------------------------------
+
+def _ranked_sets(ctx: Context) -> list[str]:
+    """The sets a speed ranking pools: timed, at least two methods, neither a sweep nor the share set."""
+    sweeps = set(swept_sets(ctx.run)) | set(share_sets(ctx.run))
+    return [n for n in ctx.run.sets if n not in sweeps and ctx.summary(n)["sgm_relative"].notna().sum() >= 2]
+
+
+def _overall_speed(ctx: Context) -> pd.Series:
+    """Per method configuration that ran on every ranked set: the geometric mean over those sets of its time
+    SGM relative to the fastest of the set (failures charged), sorted, fastest first."""
+    names = _ranked_sets(ctx)
+    if not names:
+        return pd.Series(dtype=float)
+    frame = pd.DataFrame({n: ctx.summary(n)["sgm_relative"] for n in names})
+    frame = frame.dropna(how="any")
+    return np.exp(np.log(frame).mean(axis=1)).sort_values() if len(frame) else pd.Series(dtype=float)
+
+
+def _speed_finding(ctx: Context) -> list[Finding]:
+    overall = _overall_speed(ctx)
+    if len(overall) < 2:
+        return []
+    names = _ranked_sets(ctx)
+    best = overall.index[0]
+    first = sum(1 for n in names if ctx.summary(n)["sgm_relative"].idxmin() == best)
+    nxt = ", ".join(f"`{k}` {fmt(v / overall.iloc[0])}x" for k, v in list(overall.items())[1:4])
+    return [Finding(
+        f"Counting every answer that is not honest or breaks a limit of its instance as a failure (charged "
+        f"{num(profiles.FAILURE_PENALTY)} x the slowest successful solve of the set), `{best}` is the fastest "
+        f"method: its shifted geometric mean of solve time is the smallest on {first} of {len(names)} sets, and "
+        f"over those sets the next take {nxt} its time (geometric mean of the per-set ratios).", "summary")]
+
+
+def _limits_finding(ctx: Context) -> list[Finding]:
+    """Which methods give answers outside the instances' limits, and how often (sets where some method does)."""
+    worst: dict[str, tuple[float, str]] = {}
+    clean: set[str] = set()
+    for name in ctx.run.sets:
+        s = ctx.summary(name)
+        if s["within_limits"].min() >= 1.0:
+            continue  # no answer breaks a limit here (the set may have none)
+        for key, r in s.iterrows():
+            share = float(r["within_limits"])
+            if share < 1.0 and (key not in worst or share < worst[key][0]):
+                worst[key] = (share, name)
+            clean.add(key)
+    if not worst:
+        return []
+    clean -= set(worst)
+    ranked = sorted(worst.items(), key=lambda kv: kv[1][0])
+    shown = "; ".join(f"`{k}` within limits on only {pct(v)} % of `{n}`" for k, (v, n) in ranked[:3])
+    more = f" (and {len(ranked) - 3} more)" if len(ranked) > 3 else ""
+    text = (f"{len(worst)} of {len(ctx.run.method_keys)} method configurations give answers that break a force, "
+            f"wrist-torque or joint-torque limit of their instance: {shown}{more}")
+    if clean:
+        text += f"; {len(clean)} stay within every limit on every set they ran on ({_keys(sorted(clean), 3)})"
+    return [Finding(text + ".", "summary")]
+
+
+def _keys(keys, limit: int = 4) -> str:
+    keys = list(keys)
+    shown = ", ".join(f"`{k}`" for k in keys[:limit])
+    return shown + (f" and {len(keys) - limit} more" if len(keys) > limit else "")
+
+
+SPEED_SET = "random"  # the set whose per-call times the speed finding quotes (else the largest timed set)
+
+
+def _per_call_finding(ctx: Context) -> list[Finding]:
+    timed = [n for n in _ranked_sets(ctx) if ctx.timings(n) is not None and not ctx.timings(n).empty]
+    if not timed:
+        return []
+    name = SPEED_SET if SPEED_SET in timed else max(timed, key=lambda n: ctx.rows(n)["instance"].nunique())
+    s = ctx.summary(name)
+    valid = s[(s["honest"] >= 1.0) & (s["within_limits"] >= 1.0) & s["solve_us"].notna()].sort_values("solve_us")
+    overall = _overall_speed(ctx)
+    best = overall.index[0] if len(overall) and overall.index[0] in valid.index else (
+        valid.index[0] if len(valid) else None)
+    if best is None:
+        return []
+    t0 = float(s.loc[best, "solve_us"])
+    others = valid.drop(best)
+    text = f"Per call on `{name}`, `{best}` takes a median {fmt(t0)} µs"
+    if len(others):
+        ratios = others["solve_us"] / t0
+        text += (f"; the {len(others)} other configurations whose answers there are all honest and within the "
+                 f"limits take {fmt(float(others['solve_us'].min()))} to {fmt(float(others['solve_us'].max()))} µs "
+                 f"({fmt(float(ratios.min()))}x to {fmt(float(ratios.max()))}x)")
+    batch = s["batch_ns"].dropna()
+    if len(batch):
+        if best in batch.index:
+            text += f"; batched (`solve_batch` over the set), `{best}` takes {fmt(float(batch[best]))} ns per instance"
+        fastest = batch.idxmin()
+        if fastest != best:
+            text += f", the fastest batch `{fastest}` {fmt(float(batch[fastest]))} ns"
+    return [Finding(text + ".", "speed")]
+
+
+def findings(ctx: Context) -> list[Finding]:
+    """The speed ranking (limit breaks count as failures), who breaks limits, the per-call and batched times."""
+    if ctx.run.solutions.empty:
+        return []
+    return _speed_finding(ctx) + _limits_finding(ctx) + _per_call_finding(ctx)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ldbench.bench.report import figures as figs
-from ldbench.bench.report.document import Heading, Para, Section, Table, code, fmt, num, sweep_value
+from ldbench.bench.report.document import Finding, Heading, Para, Section, Table, code, fmt, num, sweep_value
 from ldbench.bench.report.sections.context import Context
 from ldbench.bench.report.stats import (
     JUMP_FACTOR,
@@ -89,3 +89,38 @@ def section_sweeps(ctx: Context) -> Section | None:
         blocks.append(Table(["method", f"breakdown at {label}", "reason", "worst residual over the sweep"], table,
                             [False, True, False, True]))
     return Section("sweeps", "Singularity and stress sweeps", blocks)
+
+
+def findings(ctx: Context) -> list[Finding]:
+    """Where the methods break down along each sweep (first breakdown groups), and how many hold."""
+    parts = []
+    for name, bds in ctx.breakdowns.items():
+        label, _ = _sweep_label(ctx, name)
+        order = {float(v): i for i, v in enumerate(sweep_order(ctx.rows(name)))}
+        groups: dict[tuple, list[str]] = {}
+        for key, b in sorted(bds.items()):
+            if b.value is not None:
+                groups.setdefault((b.value, b.kind), []).append(key)
+        held = sum(1 for b in bds.values() if b.value is None)
+        if not groups:
+            parts.append(f"on `{name}` all {len(bds)} hold over the whole sweep")
+            continue
+        ranked = sorted(groups.items(), key=lambda kv: order.get(float(kv[0][0]), 0))
+        shown = []
+        for (value, kind), keys in ranked[:2]:
+            who = f"`{keys[0]}`" if len(keys) == 1 else f"{len(keys)} configurations ({_list(keys)})"
+            shown.append(f"{who} at {sweep_value(value)} ({kind})")
+        rest = sum(len(k) for _, k in ranked[2:])
+        text = f"on `{name}` ({label}) " + ", then ".join(shown)
+        if rest:
+            text += f", {rest} more later"
+        parts.append(text + f"; {held} of {len(bds)} hold")
+    if not parts:
+        return []
+    return [Finding("Along the singularity and stress sweeps, in the order each set walks towards the stress: "
+                    + "; ".join(parts) + ".", "sweeps")]
+
+
+def _list(keys, limit: int = 3) -> str:
+    shown = ", ".join(f"`{k}`" for k in keys[:limit])
+    return shown + (", ..." if len(keys) > limit else "")
