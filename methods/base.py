@@ -287,6 +287,13 @@ class Method:
         return {k: _param_repr(v, identify=True) for k, v in self.params.items()}
 
     # --- the contract -------------------------------------------------------------------------------
+    @staticmethod
+    def warm_up() -> None:
+        """Load or compile, once per process, what the family's calls would otherwise compile on first use
+        (numba kernels with ``cache=True``). The runner calls it in its own process before any worker
+        starts, so that the workers find the kernels in numba's cache instead of each compiling them. The
+        default does nothing."""
+
     def prepare(self, p: problems.LoadProblem) -> None:
         """Build matrices or solver objects for instances shaped like ``p`` (untimed, or timed apart)."""
 

@@ -56,7 +56,7 @@ from ldbench import problems
 from . import _eps_qp as kernels
 from .base import Method, Solution
 from .s_inverse import proposed_closed_form
-from .s_inverse_qp import warm_up
+from .s_inverse_qp import warm_up as warm_up_eps_space
 from .weights import check_weights, resolve_weights
 
 INFEASIBLE_MARGIN = 1e-9  # t* above 1 + this: no f meets the limits
@@ -143,6 +143,30 @@ class _LP:
         return self.h.modelStatusToString(status), None, iterations
 
 
+_warmed = False
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time: numba ``cache=True``) the kernels with the argument types the
+    second stage passes, so that no call of ``solve`` compiles (a first compilation takes seconds)."""
+    global _warmed
+    if _warmed:
+        return
+    warm_up_eps_space()
+    _warmed = True
+    try:
+        box = problems.LoadProblem(mass=1.0, inertia=np.eye(3) * 0.1, r1=[0.1, 0, 0], r2=[-0.1, 0, 0],
+                                   lower=np.full(12, -100.0), upper=np.full(12, 100.0))
+        arms = problems.Arms(np.eye(6), np.eye(6), np.zeros(6), np.zeros(6), np.full(6, 100.0), np.full(6, 100.0))
+        method = MinMax()
+        for p in (box, box.replace(arms=arms), problems.LoadProblem(mass=1.0, inertia=np.eye(3) * 0.1,
+                                                                    r1=[0.1, 0, 0], r2=[-0.1, 0, 0])):
+            method.solve(p)
+    except BaseException:
+        _warmed = False
+        raise
+
+
 class MinMax(Method):
     name = "min-max"
     summary = ("least worst-case utilisation max_k g_k(f)/limit_k of every force, wrist and joint limit: "
@@ -160,6 +184,10 @@ class MinMax(Method):
         state = self.__dict__.copy()
         state["_lp"] = None  # a HiGHS object does not pickle (process executors); rebuilt on first use
         return state
+
+    @staticmethod
+    def warm_up() -> None:
+        warm_up()
 
     def prepare(self, p: problems.LoadProblem) -> None:
         warm_up()
@@ -195,8 +223,10 @@ class MinMax(Method):
 
     def _least_norm(self, p: problems.LoadProblem, t_star: float, torque: bool) -> tuple[np.ndarray | None, str]:
         """The second stage (module docstring): the least-norm f with every ratio row's limit times t2."""
-        w = np.ascontiguousarray(resolve_weights(self.params["weights"], self.params["length"], p), dtype=float)
-        lower, upper = np.array(p.lower), np.array(p.upper)
+        # Writeable copies, always: numba compiles one kernel per argument type, and a read-only array is
+        # another type (warm_up compiles exactly these).
+        w = np.array(resolve_weights(self.params["weights"], self.params["length"], p), dtype=float)
+        lower, upper = np.array(p.lower, dtype=float), np.array(p.upper, dtype=float)
         arms = p.arms if torque else None
         t2 = math.inf
         if not math.isnan(t_star):

@@ -154,6 +154,10 @@ class SInverseQP(Method):
     def reset(self) -> None:
         self._state[0] = 0
 
+    @staticmethod
+    def warm_up() -> None:
+        warm_up()
+
     def prepare(self, p: problems.LoadProblem) -> None:
         warm_up()
 

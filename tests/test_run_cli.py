@@ -98,7 +98,7 @@ def test_unknown_set_method_and_malformed_method_strings(tmp_path, plugin):
 
 def test_tiny_run_prints_the_summary(tmp_path, plugin):
     r = ldbench("run", "--sets", "beam", "random[size=12]", "--methods", "cli-pinv", "--plugin", plugin,
-                "--out", str(tmp_path / "run"), "--executor", "serial", "--no-report")
+                "--out", str(tmp_path / "run"), "--executor", "serial", "--no-report", "--summary", "full")
     assert r.returncode == 0, r.stderr
     header = r.stdout.splitlines()[0].split()
     assert header[:4] == ["set", "method", "rows", "solved"]
@@ -143,3 +143,56 @@ def test_export_qp_matrices(tmp_path):
 def test_export_bad_input(tmp_path):
     one_line_exit_2(ldbench("export", "planets"), "planets")
     one_line_exit_2(ldbench("export", "beam", "--out", str(tmp_path / "beam.txt")), ".npz")
+
+
+# --- the rough edges of --out and --resume -----------------------------------------------------------
+
+def test_out_naming_a_file_is_one_line_exit_2(tmp_path, plugin):
+    target = tmp_path / "notes.txt"
+    target.write_text("mine")
+    one_line_exit_2(ldbench("run", "--sets", "beam", "--methods", "cli-pinv", "--plugin", plugin, "--out",
+                            str(target), "--executor", "serial"), str(target), "is a file")
+    assert target.read_text() == "mine"
+
+
+def test_out_into_a_folder_of_other_files_is_refused(tmp_path, plugin):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "thesis.tex").write_text("x")
+    one_line_exit_2(ldbench("run", "--sets", "beam", "--methods", "cli-pinv", "--plugin", plugin, "--out",
+                            str(folder), "--executor", "serial"), "thesis.tex", "no run", "empty directory")
+    assert sorted(p.name for p in folder.iterdir()) == ["thesis.tex"]
+    empty = tmp_path / "empty"
+    empty.mkdir()  # an empty folder is fine
+    assert ldbench("run", "--sets", "beam", "--methods", "cli-pinv", "--plugin", plugin, "--out", str(empty),
+                   "--executor", "serial", "--no-timing", "--no-report").returncode == 0
+
+
+def test_resume_reads_the_configuration_from_run_json(tmp_path, plugin):
+    out = str(tmp_path / "run")
+    first = ("--sets", "beam", "random[size=6]", "--methods", "cli-pinv", "--plugin", plugin, "--no-timing",
+             "--no-invariance")
+    assert ldbench("run", *first, "--out", out, "--executor", "serial", "--no-report").returncode == 0
+    r = ldbench("run", "--resume", "--out", out, "--executor", "serial", "--no-report")
+    assert r.returncode == 0, r.stderr
+    assert ldbench("run", "--resume", *first, "--out", out, "--executor", "serial", "--no-report").returncode == 0
+    one_line_exit_2(ldbench("run", "--resume", "--out", out, "--sets", "beam"), "--sets: ['beam'] here",
+                    "random[size=6]")
+    one_line_exit_2(ldbench("run", "--resume", "--out", out, "--methods", "pinv"), "--methods: ['pinv'] here")
+    one_line_exit_2(ldbench("run", "--resume", "--out", out, "--quick"), "--config")
+    one_line_exit_2(ldbench("run", "--resume", "--out", str(tmp_path / "none")), "does not exist")
+
+
+def test_the_run_ends_with_findings_and_both_report_paths(tmp_path, plugin):
+    out = tmp_path / "run"
+    r = ldbench("run", "--sets", "beam", "random[size=12]", "--methods", "cli-pinv", "s-inverse-qp", "qp-osqp",
+                "--plugin", plugin, "--out", str(out), "--executor", "serial", "--no-invariance")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) <= 25, r.stdout
+    assert "Findings:" in lines and lines[-2] == f"report: {out / 'report.md'}" and lines[-1].strip() == str(out / "report.html")
+    assert "set " not in lines[0]  # no table without --summary full
+    assert all(len(line) <= 100 for line in lines[lines.index("Findings:"):-2])
+    full = ldbench("run", "--sets", "beam", "--methods", "cli-pinv", "--plugin", plugin, "--out", str(tmp_path / "b"),
+                   "--executor", "serial", "--no-report", "--summary", "full")
+    assert full.stdout.splitlines()[0].split()[:2] == ["set", "method"]

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 
 def cmd_report(args) -> int:
-    from ldbench.bench.report import write_report  # the report's libraries load only for this command
+    from ldbench.bench.report import write  # the report's libraries load only for this command
 
-    page = write_report(args.results, args.out, note=lambda line: print(f"ldbench: {line}", file=sys.stderr))
-    print(f"report: {page.parent / 'report.md'} and {page}")
+    from .run import _report_progress
+
+    with _report_progress(args.progress) as progress:
+        written = write(args.results, args.out, note=lambda line: print(f"ldbench: {line}", file=sys.stderr),
+                        progress=progress)
+    print(f"report: {written.markdown}\n        {written.html}")
     return 0
 
 
@@ -17,4 +22,6 @@ def add_cli(sub) -> None:
     p = sub.add_parser("report", help="write the comparison report (Markdown + HTML with figures) of a run")
     p.add_argument("results", metavar="RESULTS", help="a results directory written by `ldbench run`")
     p.add_argument("--out", metavar="DIR", default=None, help="where to write the report (default: RESULTS)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="show a progress bar over the sections (default: when stderr is a terminal)")
     p.set_defaults(handler=cmd_report)

@@ -13,6 +13,7 @@ section), ``document`` and ``render`` (the document model and its Markdown and H
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ldbench.bench import ResultsError, __version__
@@ -22,7 +23,7 @@ from ldbench.bench.report.document import Fig, Findings, Para, Section
 from ldbench.bench.report.render import render_html, render_markdown
 from ldbench.bench.report.sections import SECTIONS, Context, finding_hooks
 
-__all__ = ["RunData", "build", "load_run", "write_report"]
+__all__ = ["RunData", "Written", "build", "load_run", "write", "write_report"]
 
 
 FIGURE_MANIFEST = ".ldbench-figures"  # in figures/: the files the last report written there made
@@ -92,11 +93,25 @@ def findings_section(ctx: Context, sections: list[Section]) -> Section | None:
     return Section("findings", "Findings", [Findings(found)]) if found else None
 
 
+@dataclass
+class Written:
+    """What ``write`` wrote: the two report files, and the findings it opens with."""
+
+    markdown: Path
+    html: Path
+    findings: list = field(default_factory=list)
+
+
 def write_report(run_dir, out_dir=None, *, note=None, progress=None) -> Path:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` (one CSV of every summary column
     per set) for the results in ``run_dir`` into ``out_dir`` (default: ``run_dir``); returns the path of
     ``report.html``. ``note(line)`` hears of every damaged chunk of an interrupted run that was skipped;
     ``progress(done, total, name)`` of each section as it is built."""
+    return write(run_dir, out_dir, note=note, progress=progress).html
+
+
+def write(run_dir, out_dir=None, *, note=None, progress=None) -> Written:
+    """``write_report``, returning both paths and the findings."""
     run = load_run(run_dir)
     for line in run.damaged:
         if note is not None:
@@ -105,10 +120,12 @@ def write_report(run_dir, out_dir=None, *, note=None, progress=None) -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
         title, intro, sections = build(run, out, progress)
-        (out / "report.md").write_text(render_markdown(title, intro, sections, out), encoding="utf-8")
+        markdown = out / "report.md"
+        markdown.write_text(render_markdown(title, intro, sections, out), encoding="utf-8")
         page = out / "report.html"
         page.write_text(render_html(title, intro, sections), encoding="utf-8")
     except OSError as exc:
         where = getattr(exc, "filename", None) or out
         raise ResultsError(f"report: {str(where)!r} cannot be written ({exc.strerror or exc})") from None
-    return page
+    found = sections[0].blocks[0].items if sections and sections[0].anchor == "findings" else []
+    return Written(markdown, page, list(found))

@@ -94,6 +94,13 @@ def _failures(rows: pd.DataFrame) -> pd.DataFrame:
     return ~frame.fillna(False).astype(bool)
 
 
+def limit_breaks(rows: pd.DataFrame) -> pd.Series:
+    """Per method configuration: the share of its rows whose answer is ``solved`` but outside a limit of
+    the instance (an honest ``infeasible`` verdict breaks nothing)."""
+    broke = rows["status"].eq("solved") & ~rows["within_limits"].astype(bool)
+    return broke.groupby(rows["method_key"]).mean()
+
+
 @dataclass
 class TimeSummary:
     sgm_us: pd.Series            # shifted geometric mean per method (µs), failures charged

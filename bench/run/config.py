@@ -174,6 +174,53 @@ class RunConfig:
         return cfg
 
 
+def from_record(data: dict[str, Any]) -> RunConfig:
+    """The configuration ``RunConfig.to_dict`` recorded (run.json's ``identity``), rebuilt as it was."""
+    try:
+        return RunConfig(
+            source=data["source"], description=data.get("description", ""),
+            sets=tuple(SetSpec(s["name"], dict(s.get("options", {}))) for s in data["sets"]),
+            matrix=tuple(MatrixBlock(tuple(b["methods"]), None if b.get("sets") is None else tuple(b["sets"]))
+                         for b in data["matrix"]),
+            chunk_size=data["chunk_size"], time_limit_s=data["time_limit_s"],
+            prepare_time_limit_s=data["prepare_time_limit_s"], timing=TimingConfig(**data["timing"]),
+            invariance=InvarianceConfig(**data["invariance"]), limits=LimitsConfig(**data["limits"]))
+    except (KeyError, TypeError) as exc:
+        raise ConfigError(f"the recorded configuration cannot be read ({type(exc).__name__}: {exc})") from None
+
+
+# Which command-line option changes which part of the recorded configuration (to name a disagreement).
+_OPTION_OF = {"sets": "--sets", "matrix": "--methods", "timing.enabled": "--no-timing",
+              "invariance.enabled": "--no-invariance"}
+
+
+def first_difference(given: RunConfig, recorded: RunConfig) -> str | None:
+    """The command-line option (or configuration key) under which ``given`` differs from ``recorded``, with
+    both values; None when they agree."""
+    a, b = given.to_dict(), recorded.to_dict()
+    for key in a:
+        if key == "source":
+            continue
+        parts = [(f"{key}.{k}", a[key][k], b[key].get(k)) for k in a[key]] if isinstance(a[key], dict) else \
+            [(key, a[key], b.get(key))]
+        for name, mine, theirs in parts:
+            if mine != theirs:
+                option = _OPTION_OF.get(name, f"--config (key {name})")
+                return f"{option}: {_short(mine)} here, {_short(theirs)} in the run"
+    if a["source"] != b["source"]:
+        return f"--config: {a['source']!r} here, {b['source']!r} in the run"
+    return None
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, list) and value and isinstance(value[0], dict) and "name" in value[0]:
+        value = [SetSpec(v["name"], v.get("options", {})).label for v in value]
+    elif isinstance(value, list) and value and isinstance(value[0], dict) and "methods" in value[0]:
+        value = [m for v in value for m in v["methods"]]
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 # --- parsing -----------------------------------------------------------------------------------------------
 
 def _where(source: str, key: str) -> str:

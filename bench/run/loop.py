@@ -109,29 +109,64 @@ def new_run_dir(root: Path, label: str) -> Path:
             raise results.RunDirectory(path).write_failed(path, exc) from None
 
 
-def _directory(out, resume: bool, results_root, label: str) -> tuple[Path, bool]:
-    """The run directory and whether this call created it."""
+def resume_directory(out, results_root="results") -> Path:
+    """The run ``--resume`` finishes: ``out``, or the newest run under ``results_root``."""
     if out is None:
         root = Path(results_root)
-        if resume:
-            runs = sorted((p for p in root.glob("*") if (p / results.RUN_FILE).is_file()), key=lambda p: p.stat().st_mtime)
-            if not runs:
-                raise ConfigError(f"--resume: no run under {str(root)!r} to resume; give --out DIR")
-            return runs[-1], False
-        return new_run_dir(root, label), True
+        runs = sorted((p for p in root.glob("*") if (p / results.RUN_FILE).is_file()), key=lambda p: p.stat().st_mtime)
+        if not runs:
+            raise ConfigError(f"--resume: no run under {str(root)!r} to resume; give --out DIR")
+        return runs[-1]
     path = Path(out)
+    if not path.is_dir():
+        raise ResultsError(f"--resume: results directory {str(path)!r} does not exist")
+    return path
+
+
+def _directory(out, resume: bool, results_root, label: str) -> tuple[Path, bool]:
+    """The run directory and whether this call created it."""
     if resume:
-        if not path.is_dir():
-            raise ResultsError(f"--resume: results directory {str(path)!r} does not exist")
-        return path, False
+        return resume_directory(out, results_root), False
+    if out is None:
+        return new_run_dir(Path(results_root), label), True
+    path = Path(out)
     if path.exists() and not path.is_dir():
-        raise ResultsError(f"--out {str(path)!r} is a file, not a directory")
+        raise ResultsError(f"--out {str(path)!r} is a file, not a directory; give a new or empty directory")
+    if path.is_dir() and not (path / results.RUN_FILE).exists():
+        try:
+            entries = sorted(p.name for p in path.iterdir())
+        except OSError as exc:
+            raise results.RunDirectory(path).write_failed(path, exc) from None
+        if entries:
+            raise ResultsError(f"--out {str(path)!r} holds {len(entries)} entr{'y' if len(entries) == 1 else 'ies'} "
+                               f"({', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''}) and no run; the rule "
+                               f"is a new or empty directory, so that run files never mix with other files")
     created = not path.exists()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise results.RunDirectory(path).write_failed(path, exc) from None
     return path, created
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run: ``run.json`` says ``interrupted``; ``run_dir`` is where ``--resume`` goes on."""
+
+    def __init__(self, run_dir: Path) -> None:
+        super().__init__(str(run_dir))
+        self.run_dir = run_dir
+
+
+def _mark_interrupted(path: Path) -> None:
+    rd = results.RunDirectory(path)
+    try:
+        info = rd.read_run()
+        if info.get("state") == "running":
+            info["state"] = "interrupted"
+            info["interrupted"] = results.now()
+            rd.write_run(info)
+    except Exception:  # noqa: BLE001 - the interrupt stands; a resume reads the chunks either way
+        pass
 
 
 def _limits(config: RunConfig) -> guard.Limits:
@@ -171,10 +206,13 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
     try:
         with guard.watch_user_interrupt():
             return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say)
-    except BaseException:
+    except BaseException as exc:
         if created and not (path / results.RUN_FILE).exists():  # nothing of a run was written: leave no trace
             lock.release()
             shutil.rmtree(path, ignore_errors=True)
+        elif isinstance(exc, KeyboardInterrupt):
+            _mark_interrupted(path)
+            raise RunInterrupted(path) from None
         raise
     finally:
         lock.release()
@@ -212,6 +250,8 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     })
     rd.write_run(info)
 
+    if kind != "dask" or scheduler is None:  # workers on this machine share this process's numba cache
+        durations["compile_s"] = _warm_up(plan, say)
     limits = _limits(config)
     failures: list[str] = []
     work_seconds: dict[str, dict[str, dict[str, float]]] = {}  # kind -> set -> method key -> worker seconds
@@ -301,6 +341,26 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     rd.write_run(info)
     loaded = results.RunResults(rd.path, info, sol, tim, inv, samples.to_pandas())
     return RunOutcome(rd.path, plan, loaded, durations, failures, plan.notes)
+
+
+def _warm_up(plan: Plan, say) -> float:
+    """Each planned method family's ``warm_up`` once, here, before any worker starts: kernels compiled on a
+    first run land in numba's cache, where every worker then finds them (one compilation per run, not one
+    per worker, and none inside a timed or time-limited call). A warm-up that fails is noted; the method's
+    own calls then meet the same error in their rows. Returns the seconds spent."""
+    t0 = time.perf_counter()
+    done: set[type] = set()
+    for pm in plan.methods:
+        family = type(pm.method)
+        if family in done:
+            continue
+        done.add(family)
+        try:
+            family.warm_up()
+        except Exception as exc:  # noqa: BLE001 - a plugin's warm-up: its rows will say what is wrong
+            say(f"ldbench: warm-up of {family.name!r} failed ({type(exc).__name__}: {exc}); its calls compile "
+                f"on first use")
+    return time.perf_counter() - t0
 
 
 def _time(plan: Plan, rd: results.RunDirectory, calls: list, blobs: dict, timed_out: set, limits: guard.Limits,

@@ -252,13 +252,31 @@ def run_task(task: Task, blob: bytes, plugins: tuple[str, ...], limits: Limits, 
     with Guard(heartbeat if heartbeat is not None else HEARTBEAT) as g:
         if task.kind == "solve":
             result = _solve_task(task, blob, method, limits, g, report)
-        elif task.kind == "invariance":
-            result = _invariance_task(task, blob, method, limits, g)
         else:
-            result = _timing_task(task, blob, method, limits, g)
+            # Warnings of the invariance and timing calls go to their rows too, never to the terminal.
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                if task.kind == "invariance":
+                    result = _invariance_task(task, blob, method, limits, g)
+                else:
+                    result = _timing_task(task, blob, method, limits, g)
+            _keep_warnings(result, caught)
     result.seconds = time.perf_counter() - t0
     result.restart = g.out_of_memory  # memory a method holds on to would cost the next method its rows
     return result
+
+
+def _keep_warnings(result: TaskResult, caught: list) -> None:
+    """The distinct warnings of an invariance or timing job, appended to its rows' note or message."""
+    texts = list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
+    if not texts:
+        return
+    text = "warnings: " + "; ".join(texts[:3]) + (f"; and {len(texts) - 3} more" if len(texts) > 3 else "")
+    if result.kind == "invariance":
+        result.frame["note"] = [f"{n}; {text}" if n else text for n in result.frame["note"]]
+    else:
+        row = result.frame["row"]
+        row["message"] = f"{row['message']}\n{text}" if row.get("message") else text
 
 
 def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guard, report) -> TaskResult:

@@ -126,7 +126,14 @@ def test_the_users_ctrl_c_still_stops_a_serial_run(adversaries, tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err
-    assert json.loads((out / "run.json").read_text())["state"] == "running"  # resumable
+    assert err.strip().splitlines()[-1].endswith(f"finish the run with: ldbench run --resume --out {out}")
+    assert json.loads((out / "run.json").read_text())["state"] == "interrupted"
+    # the printed command finishes it: the configuration (sets, methods, plugin, options) comes from run.json
+    done = subprocess.run([sys.executable, "-m", "ldbench.bench.cli", "run", "--resume", "--out", str(out),
+                           "--executor", "serial", "--no-report"], env=env(), capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "run.json").read_text())["state"] == "complete"
 
 
 def test_an_incomplete_run_exits_3(adversaries, tmp_path):

@@ -10,7 +10,8 @@ import pandas as pd
 from ldbench.bench.report import profiles
 from ldbench.bench.report.document import Finding, Heading, Para, Section, Table, code, fmt, num, pct
 from ldbench.bench.report.sections.context import Context
-from ldbench.bench.report.stats import SPEED_BASELINE, share_sets, speed_table, swept_sets, time_summary
+from ldbench.bench.report.stats import (SPEED_BASELINE, limit_breaks, share_sets, speed_table, swept_sets,
+                                        time_summary)
 
 
 def _set_description(name: str) -> str:
@@ -147,28 +148,25 @@ def _speed_finding(ctx: Context) -> list[Finding]:
 
 
 def _limits_finding(ctx: Context) -> list[Finding]:
-    """Which methods give answers outside the instances' limits, and how often (sets where some method does)."""
+    """Which methods give answers outside the instances' limits, and how often (the worst set of each)."""
     worst: dict[str, tuple[float, str]] = {}
-    clean: set[str] = set()
+    ran: set[str] = set()
     for name in ctx.run.sets:
-        s = ctx.summary(name)
-        if s["within_limits"].min() >= 1.0:
-            continue  # no answer breaks a limit here (the set may have none)
-        for key, r in s.iterrows():
-            share = float(r["within_limits"])
-            if share < 1.0 and (key not in worst or share < worst[key][0]):
-                worst[key] = (share, name)
-            clean.add(key)
+        breaks = limit_breaks(ctx.rows(name))
+        ran |= set(breaks.index)
+        for key, share in breaks.items():
+            if share > 0 and (key not in worst or share > worst[key][0]):
+                worst[key] = (float(share), name)
     if not worst:
         return []
-    clean -= set(worst)
-    ranked = sorted(worst.items(), key=lambda kv: kv[1][0])
-    shown = "; ".join(f"`{k}` within limits on only {pct(v)} % of `{n}`" for k, (v, n) in ranked[:3])
+    clean = sorted(ran - set(worst))
+    ranked = sorted(worst.items(), key=lambda kv: -kv[1][0])
+    shown = "; ".join(f"`{k}` on {pct(v)} % of `{n}`" for k, (v, n) in ranked[:3])
     more = f" (and {len(ranked) - 3} more)" if len(ranked) > 3 else ""
-    text = (f"{len(worst)} of {len(ctx.run.method_keys)} method configurations give answers that break a force, "
-            f"wrist-torque or joint-torque limit of their instance: {shown}{more}")
+    text = (f"{len(worst)} of {len(ran)} method configurations return `solved` answers that break a force, "
+            f"wrist-torque or joint-torque limit of their instance, most often {shown}{more}")
     if clean:
-        text += f"; {len(clean)} stay within every limit on every set they ran on ({_keys(sorted(clean), 3)})"
+        text += f"; {len(clean)} never do ({_keys(clean, 3)})"
     return [Finding(text + ".", "summary")]
 
 
@@ -187,7 +185,8 @@ def _per_call_finding(ctx: Context) -> list[Finding]:
         return []
     name = SPEED_SET if SPEED_SET in timed else max(timed, key=lambda n: ctx.rows(n)["instance"].nunique())
     s = ctx.summary(name)
-    valid = s[(s["honest"] >= 1.0) & (s["within_limits"] >= 1.0) & s["solve_us"].notna()].sort_values("solve_us")
+    breaks = limit_breaks(ctx.rows(name)).reindex(s.index)
+    valid = s[(s["honest"] >= 1.0) & (breaks <= 0) & s["solve_us"].notna()].sort_values("solve_us")
     overall = _overall_speed(ctx)
     best = overall.index[0] if len(overall) and overall.index[0] in valid.index else (
         valid.index[0] if len(valid) else None)
