@@ -156,20 +156,43 @@ def test_provenance_names_commit_machine_and_every_method_setting(markdown, load
     assert all(r[3] != "" for r in rows)
 
 
-def test_summary_has_one_row_per_method_and_matches_the_data(markdown, loaded):
+def _members(cell: str) -> list[str]:
+    """The configurations of a summary row: one key, or a group's members listed in parentheses."""
+    return re.findall(r"`([^`]+)`", cell)
+
+
+def test_summary_has_one_row_per_answer_and_matches_the_data(markdown, loaded):
     text = _section(markdown, "Summary per set")
     assert "shift 1 µs" in text and "10 x the slowest" in text
     for name in loaded.sets:
         rows = loaded.solutions[loaded.solutions["set"] == name]
         table = _table_rows(text, f"Set {name} (")
-        keys = [r[0].strip("`") for r in table]
-        assert keys == sorted(rows["method_key"].unique())
+        keys = [k for r in table for k in _members(r[0])]
+        assert sorted(keys) == sorted(rows["method_key"].unique())
+        groups = {tuple(g) for g in stats.identical_groups(rows)}
         for r in table:
-            g = rows[rows["method_key"] == r[0].strip("`")]
-            assert float(r[3]) == pytest.approx(100 * g["honest"].mean(), abs=0.05)
-            assert float(r[1]) == pytest.approx(100 * (g["status"] == "solved").mean(), abs=0.05)
-        sgm = [float(r[-1]) for r in table if r[-1] != "–"]
+            members = _members(r[0])
+            if len(members) > 1:
+                assert tuple(members) in groups and "identical answers" in r[0]
+            for key in members:
+                g = rows[rows["method_key"] == key]
+                assert float(r[3]) == pytest.approx(100 * g["honest"].mean(), abs=0.05)
+                assert float(r[1]) == pytest.approx(100 * (g["status"] == "solved").mean(), abs=0.05)
+        sgm = [float(r[-1].split("–")[0]) for r in table if r[-1] != "–"]
         assert min(sgm) == 1.0  # normalised to the fastest
+        csv = pd.read_csv(loaded.directory / "tables" / f"summary-{name}.csv", index_col=0)
+        assert sorted(csv.index) == sorted(rows["method_key"].unique()) and "ref_gap_p95" in csv
+
+
+def test_identical_answers_are_grouped_and_different_ones_are_not():
+    base = {"instance": [0, 1], "status": ["solved", "solved"], "honest": [True, True], "within_limits": [True, True]}
+    f = np.arange(24, dtype=float).reshape(2, 12)
+    frames = []
+    for key, shift in (("a", 0.0), ("b", 1e-12), ("c", 1e-6)):
+        frame = pd.DataFrame({**base, "method_key": key})
+        frames.append(pd.concat([frame, pd.DataFrame(f + shift, columns=stats.F_COLS)], axis=1))
+    assert stats.identical_groups(pd.concat(frames)) == [["a", "b"]]
+    assert stats.group_label(["qp-osqp", "qp-cvxpy"]) == "QP stacks: 2 configurations, identical answers"
 
 
 def test_load_sharing_s_inverse_follows_c1(markdown):
@@ -330,6 +353,12 @@ def test_palette_is_stable_and_distinct():
     assert all(a.style(k) == b.style(k) for k in keys)
     assert len({a.color(k) for k in keys[:24]}) == 24
     assert len({a.style(k) for k in keys}) == 60  # beyond the colours, style and marker still differ
+    # one colour per family, the same in every report; the members of a family differ in line and marker
+    p = figures.Palette(["qp-osqp", "qp-qpsolvers[solver=daqp]", "qp-qpsolvers[solver=quadprog]", "pinv"])
+    q = figures.Palette(["qp-qpsolvers[solver=quadprog]", "s-inverse", "qp-qpsolvers[solver=daqp]"])
+    assert p.color("qp-qpsolvers[solver=daqp]") == p.color("qp-qpsolvers[solver=quadprog]") == q.color("qp-qpsolvers[solver=daqp]")
+    assert p.style("qp-qpsolvers[solver=daqp]") != p.style("qp-qpsolvers[solver=quadprog]")
+    assert len({p.color(k) for k in ("qp-osqp", "qp-qpsolvers[solver=daqp]", "pinv")}) == 3
 
 
 def test_figure_legend_names_each_method_and_axes_carry_units():

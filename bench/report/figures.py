@@ -53,23 +53,40 @@ class Style:
     marker: str
 
 
+# The built-in method families, each with its own colour in every figure of every report; a family of a
+# plugin gets one of the colours after these (in the sorted order of the run's other families).
+FAMILY_ORDER = ("s-inverse", "s-inverse-qp", "pinv", "pinv-weighted", "nonsqueezing", "gradient-projection",
+                "qp-cvxpy", "qp-osqp", "qp-qpsolvers", "min-torque", "min-max", "virtual-linkage")
+
+
+def family_of(key: str) -> str:
+    """The method family of a configuration key: its name without the parameters."""
+    return key.split("[", 1)[0]
+
+
 class Palette:
-    """A fixed style per method key: the i-th key of the sorted list gets colour i (line style and marker
-    change once the colours are used up), so a method looks the same in every figure of a report."""
+    """A fixed style per method key: one colour per method family (the built-in families always the same,
+    ``FAMILY_ORDER``), and within a family a line style and marker per configuration (sorted keys), so a
+    method looks the same in every figure of a report and a family the same across reports."""
 
     def __init__(self, keys: Sequence[str]) -> None:
         self.keys = sorted(set(keys))
-        self._index = {k: i for i, k in enumerate(self.keys)}
+        families = sorted({family_of(k) for k in self.keys} - set(FAMILY_ORDER))
+        self._family = {f: i for i, f in enumerate((*FAMILY_ORDER, *families))}
+        members: dict[str, list[str]] = {}
+        for k in self.keys:
+            members.setdefault(family_of(k), []).append(k)
+        self._member = {k: j for ks in members.values() for j, k in enumerate(ks)}
 
     def style(self, key: str) -> Style:
-        i = self._index.get(key)
-        if i is None:
+        if key not in self._member:
             raise KeyError(f"method key {key!r} is not in the palette")
+        i, j = self._family[family_of(key)], self._member[key]
         n = len(_COLOURS)
-        # The line style cycles too, so that methods whose lines coincide remain visible as a mixed pattern;
-        # once the colours are used up, the style shifts, so that no two keys look the same.
+        # Once the colours are used up, the line style and marker shift, so that no two keys look the same.
         shift = i // n
-        return Style(_COLOURS[i % n], _LINESTYLES[(i + shift) % len(_LINESTYLES)], _MARKERS[(i + 3 * shift) % len(_MARKERS)])
+        return Style(_COLOURS[i % n], _LINESTYLES[(j + shift) % len(_LINESTYLES)],
+                     _MARKERS[(j + 3 * shift) % len(_MARKERS)])
 
     def color(self, key: str) -> str:
         return self.style(key).color
@@ -109,6 +126,7 @@ class Panel:
     hline: tuple[float, str] | None = None  # (y, label) of a threshold drawn across the panel
     xinvert: bool = False  # draw the x axis from high to low values
     symlog: float | None = None  # both axes symmetric-log, linear below this value (zeros stay on the axes)
+    xsymlog: float | None = None  # the x axis alone symmetric-log, linear below this value
 
 
 def _positive_range(arrays: list[np.ndarray]) -> tuple[float, float]:
@@ -207,6 +225,9 @@ def _draw_panel(ax, panel: Panel, palette: Palette, markers: bool, legend: dict)
         ax.set_xscale("symlog", linthresh=panel.symlog)
         ax.set_yscale("symlog", linthresh=panel.symlog)
         xlog = ylog = False
+    if panel.xsymlog is not None:
+        ax.set_xscale("symlog", linthresh=panel.xsymlog)
+        xlog = False
     if xlog:
         ax.set_xscale("log")
         lo, hi = _positive_range(xs)

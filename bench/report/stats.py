@@ -265,12 +265,16 @@ def sweep_curves(rows: pd.DataFrame, key: str) -> pd.DataFrame:
     solved = g["status"].eq("solved").to_numpy()
     g = g.assign(_force=np.where(solved, force, np.nan), _torque=np.where(solved, torque, np.nan),
                  _residual=np.where(solved, g["residual"], np.nan), _solved=solved,
+                 _squeeze=np.where(solved, np.abs(g["squeeze"]) if "squeeze" in g else np.nan, np.nan),
+                 _ns_force=np.where(solved, g["ns_force"] if "ns_force" in g else np.nan, np.nan),
                  _bad=np.where(~solved & ~g["honest"].astype(bool).to_numpy(), g["status"], ""))
     by = g.groupby("sweep", sort=False)
     frame = pd.DataFrame({
         "residual": by["_residual"].max(),
         "force": by["_force"].max(),
         "torque": by["_torque"].max(),
+        "squeeze": by["_squeeze"].max(),
+        "ns_force": by["_ns_force"].max(),
         "solved": by["_solved"].mean(),
         "within_limits": by["within_limits"].mean(),
         "ref_gap": by["ref_gap"].median(),
@@ -444,3 +448,46 @@ def closed_loop_summary(frame: pd.DataFrame) -> pd.DataFrame:
             "res_force": _max(g["res_force"]), "res_torque": _max(g["res_torque"]),
         })
     return pd.DataFrame(rows)
+
+
+# --- configurations with identical answers --------------------------------------------------------------
+
+IDENTICAL_TOL = 1e-9  # relative: answers that agree to this on every instance are one answer
+
+F_COLS = [f"f{j}" for j in range(12)]
+
+
+def identical_groups(rows: pd.DataFrame, tol: float = IDENTICAL_TOL) -> list[list[str]]:
+    """The method configurations of one set whose answers agree: the same status and the same honest and
+    within-limits verdicts on every instance, and f within ``tol`` x max(1, |f|) where solved. Groups of
+    two or more, each sorted, in the order of their first member."""
+    keys = sorted(rows["method_key"].unique())
+    if len(keys) < 2:
+        return []
+    by = {k: g.sort_values("instance") for k, g in rows.groupby("method_key")}
+    sig = {k: (tuple(g["instance"]), tuple(g["status"]), tuple(g["honest"].astype(bool)),
+               tuple(g["within_limits"].astype(bool))) for k, g in by.items()}
+    f = {k: np.nan_to_num(g[F_COLS].to_numpy(dtype=float), nan=0.0) for k, g in by.items()}
+    groups: list[list[str]] = []
+    for k in keys:
+        for group in groups:
+            first = group[0]
+            if sig[first] == sig[k]:
+                scale = max(1.0, float(np.abs(f[first]).max(initial=0.0)))
+                if float(np.abs(f[first] - f[k]).max(initial=0.0)) <= tol * scale:
+                    group.append(k)
+                    break
+        else:
+            groups.append([k])
+    return [g for g in groups if len(g) > 1]
+
+
+FAMILY_LABELS = {"qp-": "QP stacks", "s-inverse": "S-inverse", "pinv": "pseudo-inverse"}
+
+
+def group_label(keys: list[str]) -> str:
+    """A name for a group of identical configurations: their common family, else "identical answers"."""
+    for prefix, label in FAMILY_LABELS.items():
+        if all(k.startswith(prefix) for k in keys):
+            return f"{label}: {len(keys)} configurations, identical answers"
+    return f"{len(keys)} configurations, identical answers"

@@ -179,7 +179,7 @@ def build(count: int) -> ProblemSet:
                 extra={"lambda_star": np.array(star), "lambda": np.array(lam)},
             ))
     meta = {
-        "sweep_label": "bound scale lambda / lambda*", "sweep_unit": "-", "sweep_log": False,
+        "sweep_label": "bound scale lambda / lambda*", "sweep_unit": "-", "sweep_log": False, "sweep_around": 1.0,
         "swept": "bounds scaled by lambda = sweep * lambda*, sweep 2 .. 0.9",
         "end": "infeasible below sweep 1; feasible set ~1e-6 |u| wide at 1 + 1e-6",
         "stresses": ["qp-cvxpy", "qp-osqp", "qp-qpsolvers", "s-inverse-qp", "least-violation fallbacks"],

@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 
 from ldbench.bench.report import profiles
-from ldbench.bench.report.document import Finding, Heading, Para, Section, Table, code, fmt, num, pct
-from ldbench.bench.report.sections.context import Context
-from ldbench.bench.report.stats import (SPEED_BASELINE, limit_breaks, share_sets, speed_table, swept_sets,
-                                        time_summary)
+from ldbench.bench.report.document import Details, Finding, Heading, Para, Section, Table, code, fmt, num, pct
+from ldbench.bench.report.sections.context import Context, _slug
+from ldbench.bench.report.stats import (IDENTICAL_TOL, SPEED_BASELINE, group_label, identical_groups, limit_breaks,
+                                        share_sets, speed_table, swept_sets, time_summary)
 
 
 def _set_description(name: str) -> str:
@@ -22,7 +22,7 @@ def _set_description(name: str) -> str:
         return "–"
 
 
-SUMMARY_COLUMNS = [
+SUMMARY_COLUMNS = [  # every column: the CSV next to the report and the collapsed full table
     ("success", "solved %", pct),
     ("within_limits", "within limits %", pct),
     ("honest", "honest %", pct),
@@ -42,38 +42,78 @@ SUMMARY_COLUMNS = [
     ("sgm_relative", "time SGM (x fastest)", fmt),
 ]
 
+SHORT_COLUMNS = ("success", "within_limits", "honest", "residual_max", "ns_torque_median", "vs_torque_median",
+                 "ref_gap_p95", "solve_us", "batch_ns", "sgm_relative")  # the table a person reads
+TIMING_COLUMNS = ("solve_us", "solve_us_p95", "batch_ns", "sgm_relative")  # differ within a group of equal answers
+
+
+def _short_rows(summary, groups: list[list[str]]) -> list[list[str]]:
+    """One row per method configuration, or per group of configurations with identical answers (their
+    accuracy columns once, each timing column as the range over the members)."""
+    columns = [c for c in SUMMARY_COLUMNS if c[0] in SHORT_COLUMNS]
+    grouped = {k: g for g in groups for k in g}
+    rows, done = [], set()
+    for key, r in summary.iterrows():
+        if key in done:
+            continue
+        members = grouped.get(key, [key])
+        done.update(members)
+        if len(members) == 1:
+            rows.append([code(key), *[f(r[col]) for col, _, f in columns]])
+            continue
+        cells = []
+        for col, _, f in columns:
+            values = summary.loc[members, col].astype(float)
+            lo, hi = values.min(), values.max()
+            cells.append(f(lo) if col not in TIMING_COLUMNS or not np.isfinite(hi) or lo == hi
+                         else f"{f(lo)}–{f(hi)}")
+        rows.append([f"{group_label(members)} ({', '.join(code(k) for k in members)})", *cells])
+    return rows
+
+
+def _write_csv(ctx: Context, name: str, summary) -> str:
+    """Every summary column of one set as ``tables/summary-<set>.csv`` next to the report; its relative path."""
+    if ctx.out_dir is None:
+        return ""
+    folder = ctx.out_dir / "tables"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"summary-{_slug(name)}.csv"
+    frame = summary[[c for c, _, _ in SUMMARY_COLUMNS]].copy()
+    frame.insert(0, "instances", summary["instances"])
+    frame.to_csv(path, float_format="%.6g")
+    return path.relative_to(ctx.out_dir).as_posix()
+
 
 def section_summary(ctx: Context) -> Section | None:
     blocks: list = [Para(
-        "One row per method configuration. **solved %**: status `solved`; **within limits %**: the answer "
+        "One row per method configuration; configurations whose answers agree to "
+        f"{num(IDENTICAL_TOL)} (relative) on every instance of a set share one row, their times given as the range "
+        "over the members. **solved %**: status `solved`; **within limits %**: the answer "
         "meets every force, wrist-torque and joint-torque limit of the instance; **honest %**: the status agrees "
         "with the facts (`solved` with residual <= 1e-6, and within the limits the method claims to honour, or "
-        "`infeasible` where the reference proves infeasibility); **utilisation**: the peak "
-        "utilisation of the limits, max_k g_k(f) / limit_k over every finite limit (each force or wrist component "
-        "against the bound on the side it approaches, each joint torque against tau_max; 1 is at a limit, NaN "
-        "without limits), median; **residual**: relative error of `L f = Y`; "
-        "**ns_force/ns_torque**: the non-squeezing internal part of Erhart and Hirche (virtual masses and inertias "
+        "`infeasible` where the reference proves infeasibility); **residual**: relative error of `L f = Y`; "
+        "**ns_torque**: the non-squeezing internal part of Erhart and Hirche (virtual masses and inertias "
         "at the grasps, shared as the instance asks, equally unless it says otherwise), the larger arm's norm; "
-        "**vs_force/vs_torque**: the virtual stick h = (L2 f2 - L1 f1) / 2 at the CoM, which is the paper's eps "
-        "at c1 = 1/2 (section Internal loading compares the definitions); **share1**: arm 1's share of "
-        "the net force; **ref_gap**: relative cost above the certified reference optimum (negative when an "
-        "answer breaks limits to get below it); **solve**: per-call time of `solve`, median and 95th "
-        "percentile over the timed instances; **batch**: one `solve_batch` over the set, per instance "
+        "**vs_torque**: the virtual stick h = (L2 f2 - L1 f1) / 2 at the CoM, which is the paper's eps "
+        "at c1 = 1/2 (section Internal loading compares the definitions, with the force parts); "
+        "**ref_gap**: relative cost above the certified reference optimum (negative when an "
+        "answer breaks limits to get below it); **solve**: per-call time of `solve`, median over the timed "
+        "instances; **batch**: one `solve_batch` over the set, per instance "
         f"(methods with a vectorised batch only). **time SGM**: shifted geometric mean of the per-instance solve "
         f"time (shift {num(profiles.TIME_SHIFT_US)} µs) over the instances timed for every method, each failure "
-        f"(an answer that is not honest, or `solved` but outside a limit of its instance) charged {num(profiles.FAILURE_PENALTY)} x the slowest successful solve "
-        "on the set, divided by the smallest such mean; 1 is the fastest method.")]
+        f"(an answer that is not honest, or `solved` but outside a limit of its instance) charged "
+        f"{num(profiles.FAILURE_PENALTY)} x the slowest successful solve on the set, divided by the smallest such "
+        "mean; 1 is the fastest method. Every column of every configuration (also the peak utilisation of the "
+        "limits, medians of residual, forces, share1 and ref_gap, the solve p95) is in the full table below each "
+        "set and in one CSV file per set in `tables/`.")]
     any_rows = False
     measured = True
+    short = [c for c in SUMMARY_COLUMNS if c[0] in SHORT_COLUMNS]
     for name in ctx.run.sets:
         summary = ctx.summary(name)
         if summary.empty:
             continue
         any_rows = True
-        header = ["method", *[label for _, label, _ in SUMMARY_COLUMNS]]
-        rows = []
-        for key, r in summary.iterrows():
-            rows.append([code(key), *[f(r[col]) for col, _, f in SUMMARY_COLUMNS]])
         n = int(ctx.rows(name)["instance"].nunique())
         blocks.append(Heading(f"Set {name} ({n} instances)"))
         swept = ctx.run.set_meta(name).get("swept")
@@ -83,7 +123,13 @@ def section_summary(ctx: Context) -> Section | None:
         if ts is not None and math.isfinite(ts.charge_us):
             measured = measured and ts.measured
             blocks.append(Para(f"Time SGM over {ts.instances} instances; a failure is charged {fmt(ts.charge_us)} µs."))
-        blocks.append(Table(header, rows, [False] + [True] * len(SUMMARY_COLUMNS)))
+        groups = identical_groups(ctx.rows(name))
+        blocks.append(Table(["method", *[label for _, label, _ in short]], _short_rows(summary, groups),
+                            [False] + [True] * len(short)))
+        full = [[code(key), *[f(r[col]) for col, _, f in SUMMARY_COLUMNS]] for key, r in summary.iterrows()]
+        blocks.append(Details(f"Every column, one row per configuration, of set {name}",
+                              Table(["method", *[label for _, label, _ in SUMMARY_COLUMNS]], full,
+                                    [False] + [True] * len(SUMMARY_COLUMNS)), _write_csv(ctx, name, summary)))
     if not measured:
         blocks.insert(1, Para("This run recorded each method's median solve time per set, not the time of each "
                               "instance: the time SGM charges every honest answer its method's median, so it ranks "

@@ -14,10 +14,15 @@ from ldbench.bench.report.stats import (
     RESIDUAL_LIMIT,
     _max,
     breakdown_point,
+    group_label,
+    identical_groups,
     sweep_curves,
     sweep_order,
     swept_sets,
 )
+
+
+SYMLOG_AROUND = 1e-7  # a sweep drawn around a critical value: linear within this distance, logarithmic beyond
 
 
 def _sweep_label(ctx: Context, name: str) -> tuple[str, bool | None]:
@@ -48,12 +53,23 @@ def section_sweeps(ctx: Context) -> Section | None:
         keys = sorted(rows["method_key"].unique())
         curves = {k: sweep_curves(rows, k) for k in keys}
         order = sweep_order(rows)
+        around = ctx.run.set_meta(name).get("sweep_around")  # drawn as sweep - around on a symmetric log axis
         towards_lower = len(order) > 1 and order[-1] < order[0]  # drawn so that the stress grows to the right
-        x_of = lambda c: c.index.to_numpy(dtype=float)
+        x_label = label if around is None else f"{label} - {num(around)} (symmetric log axis)"
+        x_of = (lambda c: c.index.to_numpy(dtype=float)) if around is None else (
+            lambda c: c.index.to_numpy(dtype=float) - float(around))
+        groups = identical_groups(rows)
+        drawn = {g[0]: g for g in groups}
+        hidden = {k for g in groups for k in g[1:]}
 
         def panel(title, ylabel, column, scale=1.0, **kw):
-            series = [figs.Series(x_of(c), scale * c[column].to_numpy(float), key=k) for k, c in curves.items()]
-            return figs.Panel(title, label, ylabel, series, xlog=xlog, xinvert=towards_lower, **kw)
+            series = [figs.Series(x_of(c), scale * c[column].to_numpy(float), key=k,
+                                  label=f"{group_label(drawn[k])}" if k in drawn else None)
+                      for k, c in curves.items() if k not in hidden]
+            if around is not None:
+                kw.update(xsymlog=SYMLOG_AROUND)
+            return figs.Panel(title, x_label, ylabel, series, xlog=xlog if around is None else False,
+                              xinvert=towards_lower, **kw)
 
         bds = {k: breakdown_point(c) for k, c in curves.items()}
         worst = {k: _max(c["residual"]) for k, c in curves.items()}
@@ -65,6 +81,10 @@ def section_sweeps(ctx: Context) -> Section | None:
             panel("largest force component", "max |F_ij| (N)", "force"),
             panel("largest wrist-torque component", "max |n_ij| (N·m)", "torque"),
         ]
+        if rows["squeeze"].notna().any() and (rows["tau_ratio"].notna().any() if "tau_ratio" in rows else False):
+            # arm sets: the internal loading the joint torques stop pinning down as the arms stretch
+            panels.append(panel("squeeze along the grasp line", "largest |squeeze| (N)", "squeeze"))
+            panels.append(panel("internal force, non-squeezing definition", "largest ns_force (N)", "ns_force"))
         if (rows["status"] != "solved").any():
             panels.append(panel("answers with status solved", "status solved (%)", "solved", 100.0, ylog=False, ylim=(-3, 103)))
         solved = rows[rows["status"] == "solved"]
@@ -81,8 +101,9 @@ def section_sweeps(ctx: Context) -> Section | None:
             blocks.append(Para(". ".join(a.rstrip(".") for a in about) + "."))
         fig = figs.line_panels(panels, ctx.palette, ncols=2, markers=True)
         direction = " The x axis runs from the first to the last value of the sweep (the set walks towards the stress)." if towards_lower else ""
+        same = "".join(f" {group_label(g)}: {', '.join(code(k) for k in g)} (one line)." for g in groups)
         blocks.append(ctx.figure(fig, f"sweep-{name}", f"{name}: metrics against {label} per method; a gap is a "
-                                 f"sweep value where the method gave no answer.{direction}"))
+                                 f"sweep value where the method gave no answer.{direction}{same}"))
         ctx.breakdowns[name] = bds
         table = [[code(k), sweep_value(b.value) if b.value is not None else "none", b.reason, fmt(worst[k])]
                  for k, b in bds.items()]
