@@ -1,5 +1,6 @@
 """ldbench problems: the rigid-body model of the held object and the shared problem instances."""
 
+from .contact import Contact
 from .instance import Arms, LoadProblem, ProblemError, ProblemSet
 from .rigid_body import (
     STANDARD_GRAVITY,
@@ -10,10 +11,10 @@ from .rigid_body import (
     skew,
     stacked_grasp_matrix,
 )
-from .sets import available_sets, default_sets, get_set, set_info, set_size
+from .sets import available_sets, default_sets, get_set, get_slice, set_info, set_size
 
 __all__ = [
-    "Arms", "LoadProblem", "ProblemError", "ProblemSet", "STANDARD_GRAVITY", "available_sets",
-    "default_sets", "get_set", "grasp_matrix", "grasp_matrix_inv", "null_space", "object_wrench",
+    "Arms", "Contact", "LoadProblem", "ProblemError", "ProblemSet", "STANDARD_GRAVITY", "available_sets",
+    "default_sets", "get_set", "get_slice", "grasp_matrix", "grasp_matrix_inv", "null_space", "object_wrench",
     "set_info", "set_size", "skew", "stacked_grasp_matrix",
 ]

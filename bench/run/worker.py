@@ -290,7 +290,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
     if len(todo) != len(pset):  # a resumed chunk: only the missing rows
         pset, sol = pset[todo], _take(sol, todo)
         if ref is not None:
-            ref = metrics.ReferenceArrays(ref.verdict[todo], ref.f[todo], ref.cost[todo])
+            ref = ref.take(todo)
     frame = rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref)
     return TaskResult(task.kind, frame, task.units, 0.0, streak=streak)
 

@@ -21,7 +21,8 @@ import numpy as np
 from ..instance import ProblemError, ProblemSet
 
 # Built-in set modules, in the order they are listed.
-_MODULES = ("beam", "random", "lift", "lever_arm", "m_singular", "share", "commanded_squeeze", "near_infeasible", "units", "dual_panda", "dual_panda_heavy", "dual_ur5", "arm_singularity")
+_MODULES = ("beam", "random", "lift", "lever_arm", "m_singular", "share", "commanded_squeeze", "near_infeasible", "units", "dual_panda", "dual_panda_heavy", "dual_ur5", "arm_singularity",
+            "palms", "palms_random", "slip", "dual_ur5_palms")
 
 
 @dataclass(frozen=True)
@@ -129,6 +130,26 @@ def get_set(name: str, **options) -> ProblemSet:
     info = set_info(name)
     resolved = resolve_options(name, options)
     pset = info.module.build(**resolved)
+    pset.options = resolved
+    pset.meta.setdefault("description", info.description)
+    return pset
+
+
+def get_slice(name: str, start: int, stop: int, **options) -> ProblemSet:
+    """Instances ``start`` to ``stop - 1`` of ``get_set(name, **options)``, bit-identical to them, so that a
+    worker can build its own piece of a set. A set module that can build a piece without the rest defines
+    ``build_slice(start, stop, **options)``; otherwise the whole set is built and cut."""
+    info = set_info(name)
+    resolved = resolve_options(name, options)
+    n = int(info.module.count(**resolved))
+    if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer)) and 0 <= start <= stop <= n):
+        raise ProblemError(f"set {name!r}: slice ({start!r}, {stop!r}) breaks the rule 0 <= start <= stop <= {n} "
+                           f"(the number of instances), both integers")
+    build_slice = getattr(info.module, "build_slice", None)
+    if build_slice is not None:
+        pset = build_slice(int(start), int(stop), **resolved)
+    else:
+        pset = info.module.build(**resolved)[int(start):int(stop)]
     pset.options = resolved
     pset.meta.setdefault("description", info.description)
     return pset

@@ -16,6 +16,7 @@ from ldbench.bench.report.document import Finding, Section
 
 from .closed_loop import section_closed_loop
 from .commanded import section_commanded
+from .contacts import section_contacts
 from .context import Context
 from .internal_loading import section_internal_loading
 from .invariance import section_invariance
@@ -30,8 +31,8 @@ from .validation import section_validation
 
 SECTIONS: list[Callable[[Context], Section | None]] = [
     section_summary, section_speed, section_profiles, section_sweeps, section_trajectories,
-    section_sharing, section_commanded, section_internal_loading, section_invariance, section_validation,
-    section_closed_loop, section_notes, section_provenance,
+    section_contacts, section_sharing, section_commanded, section_internal_loading, section_invariance,
+    section_validation, section_closed_loop, section_notes, section_provenance,
 ]
 
 
