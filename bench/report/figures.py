@@ -227,6 +227,9 @@ def _draw_panel(ax, panel: Panel, palette: Palette, markers: bool, legend: dict)
         xlog = ylog = False
     if panel.xsymlog is not None:
         ax.set_xscale("symlog", linthresh=panel.xsymlog)
+        ax.set_xticks(_symlog_ticks(xs, panel.xsymlog))
+        ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: "0" if v == 0 else f"{v:.0e}".replace("e-0", "e-").replace("e+00", "")))
+        ax.xaxis.set_minor_locator(ticker.NullLocator())
         xlog = False
     if xlog:
         ax.set_xscale("log")
@@ -244,6 +247,20 @@ def _draw_panel(ax, panel: Panel, palette: Palette, markers: bool, legend: dict)
     ax.set_title(panel.title)
     ax.set_xlabel(panel.xlabel)
     ax.set_ylabel(panel.ylabel)
+
+
+def _symlog_ticks(arrays: list[np.ndarray], linthresh: float) -> list[float]:
+    """Ticks of a symmetric-log axis: 0 and every second decade on each side that the data reach."""
+    v = np.concatenate([np.asarray(a, dtype=float).ravel() for a in arrays]) if arrays else np.zeros(0)
+    v = v[np.isfinite(v)]
+    ticks = [0.0]
+    for sign in (1.0, -1.0):
+        side = np.abs(v[sign * v > linthresh])
+        if side.size:
+            hi, lo = int(np.ceil(np.log10(side.max()))), int(np.floor(np.log10(side.min())))
+            step = 2 if hi - lo > 4 else max(1, hi - lo)
+            ticks += [sign * 10.0 ** k for k in range(hi, lo - 1, -step)]
+    return sorted(ticks)
 
 
 _ID = re.compile(r'\bid="([^"]+)"')

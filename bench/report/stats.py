@@ -491,3 +491,11 @@ def group_label(keys: list[str]) -> str:
         if all(k.startswith(prefix) for k in keys):
             return f"{label}: {len(keys)} configurations, identical answers"
     return f"{len(keys)} configurations, identical answers"
+
+
+def group_line_label(keys: list[str]) -> str:
+    """A group's short name for a figure legend (the caption lists the members)."""
+    for prefix, label in FAMILY_LABELS.items():
+        if all(k.startswith(prefix) for k in keys):
+            return f"{label} ({len(keys)}, identical)"
+    return f"{keys[0]} and {len(keys) - 1} identical"

@@ -49,7 +49,7 @@ def build(robot: str, size: int, sigma_end: float) -> ProblemSet:
         raise ProblemError(f"set {NAME!r}: option size={size!r} breaks the rule size >= 2")
     problems = stretch_problems(robot, size, sigma_end, NAME)
     meta = {"robot": robot, "sweep": "smallest singular value of J_i (equal for both arms)",
-            "sweep_label": "sigma_min(J_i) (J_i in SI: linear rows m/rad, angular rows 1)", "sweep_unit": None,
+            "sweep_label": "sigma_min(J_i), J_i in SI (rows m/rad, 1)", "sweep_unit": None,
             "sweep_log": True,
             "swept": f"distance between the {robot} bases, until both elbows are nearly straight",
             "end": f"sigma_min(J_i) = {sigma_end:g}: J_i loses rank, a force along the stretched arm needs no joint torque",

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 
 from ldbench.bench.report import figures as figs
-from ldbench.bench.report.document import Heading, Para, Section, Table, code, fmt, pct
+from ldbench.bench.report.document import Finding, Heading, Para, Section, Table, code, fmt, pct
 from ldbench.bench.report.sections.context import Context
 from ldbench.bench.report.stats import _max, _median
 
@@ -144,3 +144,31 @@ def contact_notes(ctx: Context) -> list[str]:
         who = "configuration slips" if len(always) == 1 else "configurations slip"
         notes.append(f"On `{name}`, {len(always)} {who} on every one of its {always[0][1]} instances: {parts}.")
     return notes
+
+
+def findings(ctx: Context) -> list[Finding]:
+    """On the contact sets: which methods' answers slip and how often, and the least squeeze that holds."""
+    names = contact_sets(ctx)
+    if not names:
+        return []
+    slip: dict[str, tuple[float, str]] = {}
+    keys: set[str] = set()
+    for name in names:
+        rows = ctx.rows(name)
+        for k, g in rows.groupby("method_key"):
+            keys.add(k)
+            share = _share(g["slip"])
+            if np.isfinite(share) and share > 0 and (k not in slip or share > slip[k][0]):
+                slip[k] = (share, name)
+    sets = ", ".join(f"`{n}`" for n in names)
+    if not slip:
+        return [Finding(f"On the contact grasps ({sets}) no answer of the {len(keys)} method configurations slips.",
+                        "contacts")]
+    ranked = sorted(slip.items(), key=lambda kv: -kv[1][0])
+    shown = ", ".join(f"`{k}` on {pct(v)} % of `{n}`" for k, (v, n) in ranked[:3])
+    held = sorted(keys - set(slip))
+    text = (f"On the contact grasps ({sets}), {len(slip)} of {len(keys)} method configurations give answers that "
+            f"slip (beyond the friction cone), most often {shown}")
+    if held:
+        text += f"; {len(held)} never slip ({', '.join(f'`{k}`' for k in held[:3])}{', ...' if len(held) > 3 else ''})"
+    return [Finding(text + ".", "contacts")]

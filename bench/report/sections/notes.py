@@ -308,7 +308,7 @@ def findings(ctx: Context) -> list[Finding]:
     if counts:
         total = sum(n for n, _, _ in counts.values())
         top = max(counts, key=lambda k: counts[k][0])
-        out.append(Finding(f"{total} rows of {len(counts)} method configurations carry a solver warning in their "
+        out.append(Finding(f"{total} rows of {len(counts)} method configuration{'s' if len(counts) != 1 else ''} carry a solver warning in their "
                            f"`message`, most `{top}` ({counts[top][0]} rows, \"{counts[top][2]}\").", "notes"))
     return out
 

@@ -209,7 +209,7 @@ def _limits_finding(ctx: Context) -> list[Finding]:
     ranked = sorted(worst.items(), key=lambda kv: -kv[1][0])
     shown = "; ".join(f"`{k}` on {pct(v)} % of `{n}`" for k, (v, n) in ranked[:3])
     more = f" (and {len(ranked) - 3} more)" if len(ranked) > 3 else ""
-    text = (f"{len(worst)} of {len(ran)} method configurations return `solved` answers that break a force, "
+    text = (f"{len(worst)} of {len(ran)} method configurations {'returns' if len(worst) == 1 else 'return'} `solved` answers that break a force, "
             f"wrist-torque or joint-torque limit of their instance, most often {shown}{more}")
     if clean:
         text += f"; {len(clean)} never do ({_keys(clean, 3)})"
@@ -241,18 +241,21 @@ def _per_call_finding(ctx: Context) -> list[Finding]:
     t0 = float(s.loc[best, "solve_us"])
     others = valid.drop(best)
     text = f"Per call on `{name}`, `{best}` takes a median {fmt(t0)} µs"
-    if len(others):
+    if len(others) == 1:
+        text += (f"; `{others.index[0]}`, the other configuration whose answers there are all honest and within the "
+                 f"limits, takes {fmt(float(others['solve_us'].iloc[0]))} µs ({fmt(float(others['solve_us'].iloc[0]) / t0)}x)")
+    elif len(others):
         ratios = others["solve_us"] / t0
         text += (f"; the {len(others)} other configurations whose answers there are all honest and within the "
                  f"limits take {fmt(float(others['solve_us'].min()))} to {fmt(float(others['solve_us'].max()))} µs "
                  f"({fmt(float(ratios.min()))}x to {fmt(float(ratios.max()))}x)")
-    batch = s["batch_ns"].dropna()
+    batch = s.loc[valid.index, "batch_ns"].dropna()  # batches of answers that are honest and within the limits
     if len(batch):
         if best in batch.index:
             text += f"; batched (`solve_batch` over the set), `{best}` takes {fmt(float(batch[best]))} ns per instance"
         fastest = batch.idxmin()
         if fastest != best:
-            text += f", the fastest batch `{fastest}` {fmt(float(batch[fastest]))} ns"
+            text += f", the fastest such batch `{fastest}` {fmt(float(batch[fastest]))} ns"
     return [Finding(text + ".", "speed")]
 
 

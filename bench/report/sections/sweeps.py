@@ -15,6 +15,7 @@ from ldbench.bench.report.stats import (
     _max,
     breakdown_point,
     group_label,
+    group_line_label,
     identical_groups,
     sweep_curves,
     sweep_order,
@@ -55,7 +56,7 @@ def section_sweeps(ctx: Context) -> Section | None:
         order = sweep_order(rows)
         around = ctx.run.set_meta(name).get("sweep_around")  # drawn as sweep - around on a symmetric log axis
         towards_lower = len(order) > 1 and order[-1] < order[0]  # drawn so that the stress grows to the right
-        x_label = label if around is None else f"{label} - {num(around)} (symmetric log axis)"
+        x_label = label if around is None else f"{label.split(' (')[0]} - {num(around)} (symmetric log)"
         x_of = (lambda c: c.index.to_numpy(dtype=float)) if around is None else (
             lambda c: c.index.to_numpy(dtype=float) - float(around))
         groups = identical_groups(rows)
@@ -64,7 +65,7 @@ def section_sweeps(ctx: Context) -> Section | None:
 
         def panel(title, ylabel, column, scale=1.0, **kw):
             series = [figs.Series(x_of(c), scale * c[column].to_numpy(float), key=k,
-                                  label=f"{group_label(drawn[k])}" if k in drawn else None)
+                                  label=group_line_label(drawn[k]) if k in drawn else None)
                       for k, c in curves.items() if k not in hidden]
             if around is not None:
                 kw.update(xsymlog=SYMLOG_AROUND)
@@ -132,7 +133,7 @@ def findings(ctx: Context) -> list[Finding]:
             who = f"`{keys[0]}`" if len(keys) == 1 else f"{len(keys)} configurations ({_list(keys)})"
             shown.append(f"{who} at {sweep_value(value)} ({kind})")
         rest = sum(len(k) for _, k in ranked[2:])
-        text = f"on `{name}` ({label}) " + ", then ".join(shown)
+        text = f"on `{name}`, swept {label}: " + ", then ".join(shown)
         if rest:
             text += f", {rest} more later"
         parts.append(text + f"; {held} of {len(bds)} hold")
