@@ -43,9 +43,25 @@ PROBE = """<script>(function () {
       var r = g ? g.getBoundingClientRect() : {width: 0, height: 0};
       return {id: f.id, width: r.width, height: r.height};
     });
+    var box = function (el) { if (!el) { return null; } var r = el.getBoundingClientRect();
+                              return {top: r.top, bottom: r.bottom, left: r.left, width: r.width}; };
+    var findings = document.querySelector("#findings ul");
+    var th = document.querySelector(".table-wrap th"), toc = document.querySelector("nav.toc");
+    // sort the first summary table by its second column, twice (ascending, then descending)
+    var sorted = null, table = document.querySelector("#summary table");
+    if (table) {
+      var head = table.querySelectorAll("thead th")[1];
+      var column = function () { return Array.prototype.map.call(table.tBodies[0].rows, function (r) {
+        return parseFloat(r.cells[1].textContent); }); };
+      head.click(); var up = column(); head.click(); var down = column();
+      sorted = {up: up, down: down, aria: head.getAttribute("aria-sort")};
+    }
     var out = document.createElement("pre");
     out.id = "ldbench-probe";
-    out.textContent = JSON.stringify({errors: errors, figures: figures});
+    out.textContent = JSON.stringify({errors: errors, figures: figures, findings: box(findings),
+      viewport: window.innerHeight, sorted: sorted,
+      sticky: {th: th && getComputedStyle(th).position, toc: toc && getComputedStyle(toc).position,
+               firstColumn: th && getComputedStyle(document.querySelector(".table-wrap td")).position}});
     document.body.appendChild(out);
   });
 })();</script>"""
@@ -87,6 +103,27 @@ def test_report_loads_without_errors_and_every_figure_has_a_size(run_dir, tmp_pa
     assert len(figures) == len(list((run_dir / "figures").glob("*.svg"))) > 0
     for fig in figures:
         assert fig["width"] > 100 and fig["height"] > 50, fig
+
+
+def test_findings_are_in_the_first_screen_and_tables_scroll_and_sort(run_dir, tmp_path):
+    record, _ = render(run_dir / "report.html", tmp_path)
+    box = record["findings"]
+    assert box is not None and 0 < box["top"] < box["bottom"] <= record["viewport"], box
+    assert record["sticky"] == {"th": "sticky", "toc": "sticky", "firstColumn": "sticky"}
+    up, down = record["sorted"]["up"], record["sorted"]["down"]
+    assert up == sorted(up) and down == sorted(down, reverse=True) and record["sorted"]["aria"] == "descending"
+    # and the screenshot of the first screen shows the findings box (its background colour)
+    shot = tmp_path / "first-screen.png"
+    subprocess.run([BROWSER, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                    f"--user-data-dir={tmp_path / 'shot-profile'}", "--window-size=1280,900", "--hide-scrollbars",
+                    f"--screenshot={shot}", (run_dir / "report.html").resolve().as_uri()],
+                   capture_output=True, timeout=180, check=True)
+    import numpy as np
+    from matplotlib import image
+
+    pixels = (image.imread(shot)[..., :3] * 255).round().astype(int)
+    findings_blue = np.all(pixels == (0xF4, 0xF8, 0xFC), axis=-1)
+    assert findings_blue.sum() > 20000, "the findings box is not in the first screen"
 
 
 def test_probe_catches_a_broken_page(run_dir, tmp_path):
