@@ -414,7 +414,7 @@ def test_a_speed_note_names_the_failure_penalty_when_it_makes_a_method_slowest(l
                          loaded.timing_samples)
     notes = " ".join(_notes_speed(Context(run, figures.Palette(run.method_keys), tmp_path)))
     assert "`pinv`, whose shifted geometric mean is" in notes
-    assert "100.0 % of its answers are not honest" in notes and "failure penalty (10 x the slowest" in notes
+    assert "100.0 % of its answers are not honest or break a limit" in notes and "failure penalty (10 x the slowest" in notes
 
 
 # --- findings ------------------------------------------------------------------------------------------

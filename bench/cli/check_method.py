@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -39,9 +40,16 @@ def cmd_check_method(args: argparse.Namespace) -> int:
     failed = False
     blocks = []
     for label, cls, params in _targets(args.method):
-        results = run_contract(cls, params)
+        with warnings.catch_warnings(record=True) as caught:  # the method's warnings: counted, not interleaved
+            warnings.simplefilter("always")
+            results = run_contract(cls, params)
         failed |= any(r.outcome == "fail" for r in results)
-        blocks.append(format_results(f"check-method {label}", results))
+        block = format_results(f"check-method {label}", results)
+        if caught:
+            texts = [f"{w.category.__name__}: {w.message}" for w in caught]
+            top = max(set(texts), key=texts.count)
+            block += f"\nwarnings raised by its calls: {len(texts)} (most often {texts.count(top)} x \"{top}\")"
+        blocks.append(block)
     print("\n\n".join(blocks))
     return 1 if failed else 0
 

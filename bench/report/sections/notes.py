@@ -54,7 +54,10 @@ def _notes_speed(ctx: Context) -> list[str]:
         if len(rel) < 2:
             continue
         slowest = rel.idxmax()
-        failed = 1.0 - float(ctx.summary(name).loc[slowest, "honest"])
+        rows = ctx.rows(name)
+        mine = rows[rows["method_key"] == slowest]
+        good = mine["honest"].astype(bool) & (mine["within_limits"].astype(bool) | ~mine["status"].eq("solved"))
+        failed = 1.0 - float(good.mean()) if len(mine) else 0.0
         fastest.setdefault(rel.idxmin(), []).append((name, slowest, float(rel.max()), failed))
     notes = []
     penalty = f"{num(profiles.FAILURE_PENALTY)} x the slowest successful solve"
@@ -71,7 +74,7 @@ def _notes_speed(ctx: Context) -> list[str]:
             if worst > 0:
                 # The factor then measures the penalty charged for answers that are not honest, not a solve time.
                 parts.append(f"`{slowest}`, whose shifted geometric mean is {span}x the fastest on {sets} because "
-                             f"up to {pct(worst)} % of its answers are not honest and each is charged the failure "
+                             f"up to {pct(worst)} % of its answers are not honest or break a limit, and each is charged the failure "
                              f"penalty ({penalty})")
             else:
                 parts.append(f"`{slowest}` takes {span}x as long on {sets}")
