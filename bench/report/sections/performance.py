@@ -13,18 +13,26 @@ from ldbench.bench.report.stats import (
     RESIDUAL_LIMIT,
     ProfileData,
     accuracy_profile,
+    group_label,
+    group_line_label,
+    identical_groups,
     share_sets,
     swept_sets,
     time_profile,
 )
 
 
-def _profile_panel(data: ProfileData, title: str, xlabel: str) -> figs.Panel:
+def _profile_panel(data: ProfileData, title: str, xlabel: str, groups: list[list[str]] = ()) -> figs.Panel:
+    """One profile panel; each group of configurations with identical answers is one line (accuracy)."""
     finite = data.ratios[np.isfinite(data.ratios)]
     top = max(2.0, float(finite.max()) * 1.5) if finite.size else 2.0
     taus = np.unique(np.concatenate([[1.0], finite, [top]]))
     rho = profiles.profile(data.ratios, taus)
-    series = [figs.Series(taus, 100.0 * rho[:, j], key=k, step=True) for j, k in enumerate(data.keys)]
+    drawn = {g[0]: g for g in groups}
+    hidden = {k for g in groups for k in g[1:]}
+    series = [figs.Series(taus, 100.0 * rho[:, j], key=k, step=True,
+                          label=group_line_label(drawn[k]) if k in drawn else None)
+              for j, k in enumerate(data.keys) if k not in hidden]
     return figs.Panel(title, xlabel, "instances within the factor (%)", series, xlog=top > 10, ylog=False, ylim=(-2, 102))
 
 
@@ -46,15 +54,21 @@ def section_profiles(ctx: Context) -> Section | None:
         panels = []
         tp = time_profile(rows, ctx.run.timing_samples)
         ap = accuracy_profile(rows)
+        groups: list[list[str]] = []
         if tp is not None:
             panels.append(_profile_panel(tp, f"{name}: solve time ({tp.instances} instances)", "time ratio to the fastest, tau (-)"))
         if ap is not None:
-            panels.append(_profile_panel(ap, f"{name}: accuracy ({ap.instances} instances)", "|ref_gap| ratio to the best, tau (-)"))
+            groups = identical_groups(rows)
+            panels.append(_profile_panel(ap, f"{name}: accuracy ({ap.instances} instances)",
+                                         "|ref_gap| ratio to the best, tau (-)", groups))
         if not panels:
             continue
         made = True
         fig = figs.line_panels(panels, ctx.palette, ncols=2, panel_size=(3.6, 2.4))
         caption = f"Performance profiles on {name}: solve time and accuracy (|ref_gap|)."
+        if ap is not None and groups:
+            caption += " In the accuracy panel one line stands for each group of identical answers:" + "".join(
+                f" {group_label(g)} ({', '.join(f'`{k}`' for k in g)})." for g in groups)
         if tp is not None and not tp.measured:
             caption += (" This run recorded only each method's median solve time, so the time profile charges every "
                         "instance that median: it separates methods and failures, not the spread over instances.")
