@@ -27,8 +27,11 @@ def _resume_config(args: argparse.Namespace):
 
     from ldbench.bench.run import config as run_config
     from ldbench.bench.run import loop as runner, results
+    from ldbench.bench.run.lock import RunLock
 
     path = runner.resume_directory(args.out)
+    with RunLock(path):  # a run that is in use is refused as such, before its options are compared
+        pass
     identity = results.RunDirectory(path).read_run().get("identity") or {}
     if "config" not in identity:
         raise ConfigError(f"--resume {str(path)!r}: run.json records no configuration; start a new run")
