@@ -15,23 +15,11 @@ from ldbench.bench.report.data import RunData
 from ldbench.bench.report.document import fmt, num
 
 RESIDUAL_LIMIT = 1e-6     # an answer with a larger relative residual misses L f = Y (DESIGN section 5)
-
-
 JUMP_FACTOR = 10.0        # breakdown: the answer changes by more than this factor from one sweep value to the next
-
-
 GAP_TIE = 1e-9            # accuracy profile: relative cost gaps below this count as ties (solver tolerance)
-
-
 RESIDUAL_FLOOR = 1e-17    # exact zeros drawn at this value on log axes
-
-
 MIN_PROFILE_INSTANCES = 10
-
-
 FORCE_COLS = [f"f{j}" for j in (0, 1, 2, 6, 7, 8)]
-
-
 TORQUE_COLS = [f"f{j}" for j in (3, 4, 5, 9, 10, 11)]
 
 

@@ -141,7 +141,7 @@ def test_the_markdown_report_escapes_raw_html_of_the_description(small_run, tmp_
     assert "&lt;img src=x onerror=" in md and "&lt;script>alert(2)&lt;/script>" in md
     assert "&amp;amp;" in md and "`<kept>`" in md  # shown as typed; code spans are literal already
     html = (tmp_path / "report.html").read_text()
-    assert "<script>" not in html and "&lt;script&gt;" in html
+    assert html.count("<script") == 1 and "&lt;script&gt;" in html  # the page's own sorting script alone
 
 
 def test_markdown_escaping_leaves_ordinary_text_alone():
