@@ -167,6 +167,10 @@ class SInverseQP(Method):
     def reset(self) -> None:
         self._state[0] = 0
 
+    @staticmethod
+    def warm_up() -> None:
+        warm_up()
+
     def contact_facets(self) -> int:
         return self.params["facets"]
 

@@ -112,8 +112,10 @@ def test_every_link_and_image_in_markdown_resolves(run_dir, markdown):
 
 def test_html_is_one_self_contained_file(run_dir):
     page = (run_dir / "report.html").read_text(encoding="utf-8")
-    assert "<script" not in page and "<link" not in page and "<img" not in page
+    assert page.count("<script") == 1 and "<script>" in page, "one inline script (sorting), nothing loaded"
+    assert "<link" not in page and "<img" not in page and " src=" not in page
     assert not re.search(r'(src|href)="(https?:)?//', page)
+    assert "import(" not in page and "fetch(" not in page and "XMLHttpRequest" not in page
     assert page.count("<figure") == len(list((run_dir / "figures").glob("*.svg")))
     ids = re.findall(r'\bid="([^"]+)"', page)
     assert len(ids) == len(set(ids)), "inlined figures must not share element ids"
@@ -129,7 +131,7 @@ def test_report_is_deterministic(run_dir, tmp_path):
 # --- the sections ---------------------------------------------------------------------------------------
 
 def test_sections_present_for_the_data_of_the_run(markdown):
-    for title in ("Provenance", "Summary per set", "Speed", "Performance profiles", "Singularity and stress sweeps",
+    for title in ("Findings", "Appendix: provenance", "Summary per set", "Speed", "Performance profiles", "Singularity and stress sweeps",
                   "Trajectories", "Load sharing", "Commanded internal load", "Internal loading", "Invariance",
                   "Physical validation", "Notes"):
         _section(markdown, title)
@@ -140,34 +142,57 @@ def test_sections_without_data_are_left_out(loaded, tmp_path):
                                loaded.timings[loaded.timings["set"] == "beam"], pd.DataFrame())
     _, _, sections = report.build(only_beam, tmp_path)
     titles = [s.title for s in sections]
-    assert "Provenance" in titles and "Summary per set" in titles
+    assert "Appendix: provenance" in titles and "Summary per set" in titles
     for absent in ("Performance profiles", "Singularity and stress sweeps", "Trajectories", "Load sharing",
                    "Invariance", "Physical validation"):
         assert absent not in titles
 
 
 def test_provenance_names_commit_machine_and_every_method_setting(markdown, loaded):
-    text = _section(markdown, "Provenance")
+    text = _section(markdown, "Appendix: provenance")
     assert "commit" in text and "machine" in text and "`numpy`" in text
     rows = _table_rows(text, "Method configurations and the settings they ran with")
     assert [r[0].strip("`") for r in rows] == loaded.method_keys
     assert all(r[3] != "" for r in rows)
 
 
-def test_summary_has_one_row_per_method_and_matches_the_data(markdown, loaded):
+def _members(cell: str) -> list[str]:
+    """The configurations of a summary row: one key, or a group's members listed in parentheses."""
+    return re.findall(r"`([^`]+)`", cell)
+
+
+def test_summary_has_one_row_per_answer_and_matches_the_data(markdown, loaded):
     text = _section(markdown, "Summary per set")
     assert "shift 1 µs" in text and "10 x the slowest" in text
     for name in loaded.sets:
         rows = loaded.solutions[loaded.solutions["set"] == name]
         table = _table_rows(text, f"Set {name} (")
-        keys = [r[0].strip("`") for r in table]
-        assert keys == sorted(rows["method_key"].unique())
+        keys = [k for r in table for k in _members(r[0])]
+        assert sorted(keys) == sorted(rows["method_key"].unique())
+        groups = {tuple(g) for g in stats.identical_groups(rows)}
         for r in table:
-            g = rows[rows["method_key"] == r[0].strip("`")]
-            assert float(r[3]) == pytest.approx(100 * g["honest"].mean(), abs=0.05)
-            assert float(r[1]) == pytest.approx(100 * (g["status"] == "solved").mean(), abs=0.05)
-        sgm = [float(r[-1]) for r in table if r[-1] != "–"]
+            members = _members(r[0])
+            if len(members) > 1:
+                assert tuple(members) in groups and "identical answers" in r[0]
+            for key in members:
+                g = rows[rows["method_key"] == key]
+                assert float(r[3]) == pytest.approx(100 * g["honest"].mean(), abs=0.05)
+                assert float(r[1]) == pytest.approx(100 * (g["status"] == "solved").mean(), abs=0.05)
+        sgm = [float(r[-1].split("–")[0]) for r in table if r[-1] != "–"]
         assert min(sgm) == 1.0  # normalised to the fastest
+        csv = pd.read_csv(loaded.directory / "tables" / f"summary-{name}.csv", index_col=0)
+        assert sorted(csv.index) == sorted(rows["method_key"].unique()) and "ref_gap_p95" in csv
+
+
+def test_identical_answers_are_grouped_and_different_ones_are_not():
+    base = {"instance": [0, 1], "status": ["solved", "solved"], "honest": [True, True], "within_limits": [True, True]}
+    f = np.arange(24, dtype=float).reshape(2, 12)
+    frames = []
+    for key, shift in (("a", 0.0), ("b", 1e-12), ("c", 1e-6)):
+        frame = pd.DataFrame({**base, "method_key": key})
+        frames.append(pd.concat([frame, pd.DataFrame(f + shift, columns=stats.F_COLS)], axis=1))
+    assert stats.identical_groups(pd.concat(frames)) == [["a", "b"]]
+    assert stats.group_label(["qp-osqp", "qp-cvxpy"]) == "QP stacks: 2 configurations, identical answers"
 
 
 def test_load_sharing_s_inverse_follows_c1(markdown):
@@ -328,6 +353,12 @@ def test_palette_is_stable_and_distinct():
     assert all(a.style(k) == b.style(k) for k in keys)
     assert len({a.color(k) for k in keys[:24]}) == 24
     assert len({a.style(k) for k in keys}) == 60  # beyond the colours, style and marker still differ
+    # one colour per family, the same in every report; the members of a family differ in line and marker
+    p = figures.Palette(["qp-osqp", "qp-qpsolvers[solver=daqp]", "qp-qpsolvers[solver=quadprog]", "pinv"])
+    q = figures.Palette(["qp-qpsolvers[solver=quadprog]", "s-inverse", "qp-qpsolvers[solver=daqp]"])
+    assert p.color("qp-qpsolvers[solver=daqp]") == p.color("qp-qpsolvers[solver=quadprog]") == q.color("qp-qpsolvers[solver=daqp]")
+    assert p.style("qp-qpsolvers[solver=daqp]") != p.style("qp-qpsolvers[solver=quadprog]")
+    assert len({p.color(k) for k in ("qp-osqp", "qp-qpsolvers[solver=daqp]", "pinv")}) == 3
 
 
 def test_figure_legend_names_each_method_and_axes_carry_units():
@@ -383,4 +414,52 @@ def test_a_speed_note_names_the_failure_penalty_when_it_makes_a_method_slowest(l
                          loaded.timing_samples)
     notes = " ".join(_notes_speed(Context(run, figures.Palette(run.method_keys), tmp_path)))
     assert "`pinv`, whose shifted geometric mean is" in notes
-    assert "100.0 % of its answers are not honest" in notes and "failure penalty (10 x the slowest" in notes
+    assert "100.0 % of its answers are not honest or break a limit" in notes and "failure penalty (10 x the slowest" in notes
+
+
+# --- findings ------------------------------------------------------------------------------------------
+
+def test_findings_open_the_report_each_with_a_number_and_a_link(markdown):
+    lines = markdown.splitlines()
+    assert lines[0].startswith("# ldbench report") and lines[2] and lines[4] == "## Findings"
+    items = [line for line in _section(markdown, "Findings").splitlines() if line.startswith("- ")]
+    assert 4 <= len(items) <= 10
+    anchors = {render._md_anchor(h) for h in re.findall(r"^## (.+)$", markdown, re.M)}
+    for item in items:
+        assert re.search(r"\d", item), item
+        link = re.search(r"\(\[[^]]+\]\(#([^)]+)\)\)$", item)
+        assert link and link.group(1) in anchors, item
+    assert markdown.index("## Appendix: provenance") > markdown.index("## Notes")
+
+
+def test_per_call_finding_quotes_the_timings(markdown, loaded):
+    t = loaded.timings[loaded.timings["set"] == "random"].set_index("method_key")
+    text = _section(markdown, "Findings")
+    assert f"Per call on `random`, `s-inverse-qp` takes a median {document.fmt(t.loc['s-inverse-qp', 'solve_us'])} µs" in text
+    ratio = t.loc["qp-osqp", "solve_us"] / t.loc["s-inverse-qp", "solve_us"]
+    assert f"{document.fmt(ratio)}x" in text  # qp-osqp is the only other honest, limit-respecting answer there
+
+
+def test_findings_hooks_are_collected_from_the_section_modules(loaded, tmp_path, monkeypatch):
+    from ldbench.bench.report import sections
+    from ldbench.bench.report.document import Finding
+    from ldbench.bench.report.sections import invariance as inv_module
+
+    hooks = sections.finding_hooks()
+    names = [h.__module__.rsplit(".", 1)[1] for h in hooks]
+    assert names[:2] == ["summary", "sweeps"] and "internal_loading" in names and "closed_loop" in names
+    monkeypatch.setattr(inv_module, "findings", lambda ctx: [Finding("Invariance says 42.", "invariance"),
+                                                             Finding("Nowhere 7.", "no-such-section")], raising=False)
+    _, _, built = report.build(loaded, tmp_path)
+    assert built[0].title == "Findings"
+    texts = [f.text for f in built[0].blocks[0].items]
+    assert "Invariance says 42." in texts and "Nowhere 7." not in texts
+
+
+def test_speed_rankings_count_an_answer_outside_the_limits_as_a_failure():
+    rows = pd.DataFrame({"instance": [0, 0, 1, 1], "method_key": ["a", "b", "a", "b"],
+                         "status": ["solved", "solved", "infeasible", "solved"],
+                         "honest": [True, True, True, True], "within_limits": [False, True, False, True]})
+    failed = stats._failures(rows)
+    assert bool(failed.loc[0, "a"]) and not bool(failed.loc[0, "b"])
+    assert not bool(failed.loc[1, "a"])  # an honest infeasible verdict is not a broken limit
