@@ -34,7 +34,7 @@ BATCH_METHODS = ("s-inverse", "pinv", "s-inverse-qp")
 PER_CALL_METHOD = "qp-qpsolvers"
 CAP = 10_000
 SAMPLE_S = 0.05
-PHASES = ("build", "reference", "accuracy", "combine")
+PHASES = ("build", "reference", "compile", "accuracy", "combine")
 
 
 # --- resident memory of a process tree (Linux /proc) ----------------------------------------------------------
@@ -126,7 +126,8 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
                            phase=mem.mark)
         total = time.perf_counter() - t0
     d = outcome.durations
-    seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "accuracy": d.get("solve_s"),
+    seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "compile": d.get("compile_s"),
+               "accuracy": d.get("solve_s"),
                "combine": d.get("combine_s")}
     return {"size": size, "methods": methods, "rows": outcome.results.rows,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,

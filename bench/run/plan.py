@@ -402,3 +402,26 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
                     timing_calls.append((Task("timing", name, pm.spec, pm.index, pm.key, pm.hash, bid, token,
                                               np.arange(len(indices)), units, timing=spec, instances=indices), None))
     return solve_calls, inv_calls, timing_calls, blobs
+
+
+_BUILT: dict[tuple[str, int], bytes] = {}
+
+
+def built_payload(task: Task, blob: bytes) -> bytes:
+    """The payload with its instances: a recipe (``Payload.recipe``) is built here, once per worker for
+    every method of the piece: the instances with ``problems.get_slice`` (bit-identical to the same
+    instances of the whole set) and their reference with ``reference.compute_reference``."""
+    key = (task.token, task.payload)
+    if key in _BUILT:
+        return _BUILT[key]
+    payload = pickle.loads(blob)
+    if payload.recipe is None:
+        return blob
+    name, options, start, stop = payload.recipe
+    pset = _derived(problems.get_slice(name, start, stop, **options))
+    ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
+    built = pickle.dumps(Payload(pset, payload.indices, payload.runs, ref), protocol=pickle.HIGHEST_PROTOCOL)
+    if len(_BUILT) >= 4:
+        _BUILT.pop(next(iter(_BUILT)))
+    _BUILT[key] = built
+    return built

@@ -25,13 +25,13 @@ import warnings
 import numpy as np
 
 from ldbench import methods, problems
-from ldbench.bench.grade import invariance, metrics, reference
+from ldbench.bench.grade import invariance, metrics
 from ldbench.methods import BatchSolution, Method, Solution
 
 from . import results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
-from .plan import Blob, Payload, Streak, Task, TaskResult, TimingPayload, _derived
+from .plan import Blob, Streak, Task, TaskResult, TimingPayload, built_payload
 
 _WORKER_METHODS: dict[tuple[tuple[str, ...], str, int, str], Method] = {}
 _GRADING: dict[tuple[str, int], object] = {}
@@ -277,40 +277,35 @@ def run_task(task: Task, blob: bytes, plugins: tuple[str, ...], limits: Limits, 
     with Guard(heartbeat if heartbeat is not None else HEARTBEAT) as g:
         if task.kind == "solve":
             result = _solve_task(task, blob, method, limits, g, report)
-        elif task.kind == "invariance":
-            result = _invariance_task(task, blob, method, limits, g)
         else:
-            result = _timing_task(task, blob, method, limits, g)
+            # Warnings of the invariance and timing calls go to their rows too, never to the terminal.
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                if task.kind == "invariance":
+                    result = _invariance_task(task, blob, method, limits, g)
+                else:
+                    result = _timing_task(task, blob, method, limits, g)
+            _keep_warnings(result, caught)
     result.seconds = time.perf_counter() - t0
     result.restart = g.out_of_memory  # memory a method holds on to would cost the next method its rows
     return result
 
 
-_BUILT: dict[tuple[str, int], bytes] = {}
-
-
-def _built(task: Task, blob: bytes) -> bytes:
-    """The payload with its instances: a recipe (``Payload.recipe``) is built here, once per worker for
-    every method of the piece: the instances with ``problems.get_slice`` (bit-identical to the same
-    instances of the whole set) and their reference with ``reference.compute_reference``."""
-    key = (task.token, task.payload)
-    if key in _BUILT:
-        return _BUILT[key]
-    payload = pickle.loads(blob)
-    if payload.recipe is None:
-        return blob
-    name, options, start, stop = payload.recipe
-    pset = _derived(problems.get_slice(name, start, stop, **options))
-    ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
-    built = pickle.dumps(Payload(pset, payload.indices, payload.runs, ref), protocol=pickle.HIGHEST_PROTOCOL)
-    if len(_BUILT) >= 4:
-        _BUILT.pop(next(iter(_BUILT)))
-    _BUILT[key] = built
-    return built
+def _keep_warnings(result: TaskResult, caught: list) -> None:
+    """The distinct warnings of an invariance or timing job, appended to its rows' note or message."""
+    texts = list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
+    if not texts:
+        return
+    text = "warnings: " + "; ".join(texts[:3]) + (f"; and {len(texts) - 3} more" if len(texts) > 3 else "")
+    if result.kind == "invariance":
+        result.frame["note"] = [f"{n}; {text}" if n else text for n in result.frame["note"]]
+    else:
+        row = result.frame["row"]
+        row["message"] = f"{row['message']}\n{text}" if row.get("message") else text
 
 
 def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guard, report) -> TaskResult:
-    blob = _built(task, blob)
+    blob = built_payload(task, blob)
     graded, prints = _grading_copy(task, blob)
     payload = pickle.loads(blob)  # the method's own copy
     todo = np.asarray(task.todo)

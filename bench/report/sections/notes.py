@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from ldbench.bench.report import profiles
-from ldbench.bench.report.document import Bullets, Para, Section, fmt, num, pct, sweep_value
+from ldbench.bench.report.document import Bullets, Finding, Para, Section, fmt, num, pct, sweep_value
 from ldbench.bench.report.sections.contacts import contact_notes
 from ldbench.bench.report.sections.context import Context
 from ldbench.bench.report.sections.sweeps import _sweep_label
@@ -54,7 +54,10 @@ def _notes_speed(ctx: Context) -> list[str]:
         if len(rel) < 2:
             continue
         slowest = rel.idxmax()
-        failed = 1.0 - float(ctx.summary(name).loc[slowest, "honest"])
+        rows = ctx.rows(name)
+        mine = rows[rows["method_key"] == slowest]
+        good = mine["honest"].astype(bool) & (mine["within_limits"].astype(bool) | ~mine["status"].eq("solved"))
+        failed = 1.0 - float(good.mean()) if len(mine) else 0.0
         fastest.setdefault(rel.idxmin(), []).append((name, slowest, float(rel.max()), failed))
     notes = []
     penalty = f"{num(profiles.FAILURE_PENALTY)} x the slowest successful solve"
@@ -71,7 +74,7 @@ def _notes_speed(ctx: Context) -> list[str]:
             if worst > 0:
                 # The factor then measures the penalty charged for answers that are not honest, not a solve time.
                 parts.append(f"`{slowest}`, whose shifted geometric mean is {span}x the fastest on {sets} because "
-                             f"up to {pct(worst)} % of its answers are not honest and each is charged the failure "
+                             f"up to {pct(worst)} % of its answers are not honest or break a limit, and each is charged the failure "
                              f"penalty ({penalty})")
             else:
                 parts.append(f"`{slowest}` takes {span}x as long on {sets}")
@@ -266,10 +269,57 @@ def _notes_utilisation(ctx: Context) -> list[str]:
     return notes
 
 
+WARNING_MARK = "warnings: "  # how the runner appends the warnings a call raised to the row's message
+
+
+def warning_counts(ctx: Context) -> dict[str, tuple[int, int, str]]:
+    """Per method configuration with solver warnings: (rows with a warning, rows, the most frequent warning)."""
+    sol = ctx.run.solutions
+    if sol.empty or "message" not in sol:
+        return {}
+    marked = sol["message"].fillna("").astype(str).str.contains(WARNING_MARK, regex=False)
+    out = {}
+    for key, g in sol[marked].groupby("method_key"):
+        texts = g["message"].astype(str).str.split(WARNING_MARK, n=1).str[1].str.split("; ").explode()
+        out[key] = (len(g), int((sol["method_key"] == key).sum()), str(texts.value_counts().index[0]))
+    return out
+
+
+def _notes_warnings(ctx: Context) -> list[str]:
+    counts = warning_counts(ctx)
+    if not counts:
+        return []
+    parts = "; ".join(f"`{k}` on {n} of {total} rows (most often \"{text}\")" for k, (n, total, text) in
+                      sorted(counts.items(), key=lambda kv: -kv[1][0]))
+    return [f"Warnings raised by a method's calls are kept in the row's `message` (after \"{WARNING_MARK.strip()}\"), "
+            f"never printed during the run: {parts}."]
+
+
+def findings(ctx: Context) -> list[Finding]:
+    """Status claims the facts contradict, and the solver warnings of the run."""
+    out = []
+    sol = ctx.run.solutions
+    if "lie" in sol and len(sol):
+        lies = sol[sol["lie"].astype(bool)]
+        if len(lies):
+            per = lies.groupby("method_key").size().sort_values(ascending=False)
+            out.append(Finding(f"{len(per)} method configurations misreport their status on some instances (the facts "
+                               f"contradict the status they return): " + ", ".join(
+                                   f"`{k}` on {n} of {int((sol['method_key'] == k).sum())}" for k, n in per.head(4).items())
+                               + ".", "notes"))
+    counts = warning_counts(ctx)
+    if counts:
+        total = sum(n for n, _, _ in counts.values())
+        top = max(counts, key=lambda k: counts[k][0])
+        out.append(Finding(f"{total} rows of {len(counts)} method configuration{'s' if len(counts) != 1 else ''} carry a solver warning in their "
+                           f"`message`, most `{top}` ({counts[top][0]} rows, \"{counts[top][2]}\").", "notes"))
+    return out
+
+
 def section_notes(ctx: Context) -> Section | None:
     notes = []
     for make in (_notes_speed, _notes_invariance, _notes_limits, _notes_honesty, _notes_breakdown, _notes_internal,
-                 _notes_effort, _notes_utilisation, contact_notes):
+                 _notes_effort, _notes_utilisation, contact_notes, _notes_warnings):
         notes.extend(make(ctx))
     if not notes:
         return None
