@@ -326,7 +326,10 @@ class Blob:
 
 def _piece_blob(pset: problems.ProblemSet, idx: np.ndarray, runs: list[np.ndarray],
                 ref_all: metrics.ReferenceArrays | None) -> bytes:
-    return _blob(Payload(_derived(pset[idx]), idx, runs, None if ref_all is None else ref_all.take(idx)))
+    # the derived matrices are computed on a copy of the piece, so that the driver's set does not keep them
+    # (per instance, twice its own size) for the rest of the run
+    piece = _derived(pickle.loads(_blob(pset[idx])))
+    return _blob(Payload(piece, idx, runs, None if ref_all is None else ref_all.take(idx)))
 
 
 def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict | None = None,
