@@ -34,7 +34,7 @@ from ldbench.bench import ConfigError
 from . import guard, worker
 from .config import EXECUTORS
 from .guard import PHASES, Limits, describe_exit
-from .plan import DIED, Task
+from .plan import DIED, Blob, Task
 from .worker import run_task
 
 DEFAULT_EXECUTOR = "process"
@@ -215,6 +215,8 @@ class _Process:
         if task.kind != "solve":
             return "result", worker.lost_result(task, status, message)
         forced = {**task.forced, **partial}
+        if phase == "solve_batch" and task.batch:  # the piece's batch: the piece is solved again call by call
+            return "retry", (replace(task, forced=forced, batch=False), *call[1:])
         if kill_at > 0 and position >= 0:
             todo = {int(k) for k in task.todo}
             hit = [position] if phase == "solve" else [k for k in range(position, max(run_end, position + 1))
@@ -337,7 +339,10 @@ class _Dask:
         if self.cluster is not None:
             self.cluster.close()
 
-    def put(self, blob: bytes):
+    def put(self, blob):
+        if isinstance(blob, Blob):  # pickled here once; the cluster keeps it from now on
+            data, blob.value = blob.get(), None
+            return self.client.scatter(data, broadcast=False, hash=False)
         return self.client.scatter(blob, broadcast=False, hash=False)
 
     def map(self, calls: list[tuple], before: Callable | None = None, workers: int | None = None):

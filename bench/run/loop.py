@@ -44,11 +44,11 @@ import pandas as pd
 
 from ldbench.bench import ConfigError, ResultsError
 
-from . import guard, inflight, results, timing, worker
+from . import combine, guard, inflight, results, timing, worker
 from .config import RunConfig
 from .executors import DEFAULT_EXECUTOR, make_executor
 from .lock import RunLock
-from .plan import DIED, Plan, Streak, Task, TimingSpec, make_plan, pending_work
+from .plan import DIED, Blob, Plan, Streak, Task, TimingSpec, make_plan, pending_work
 
 
 @dataclass
@@ -177,13 +177,18 @@ def _limits(config: RunConfig) -> guard.Limits:
 def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = False, executor: str | None = None,
         jobs: int | None = None, scheduler: str | None = None, plugins: Iterable[str] = (),
         progress: bool | None = None, note: Callable[[str], None] | None = None,
-        results_root: str | Path = "results") -> RunOutcome:
+        results_root: str | Path = "results", phase: Callable[[str], None] | None = None,
+        batch: bool = True, worker_pieces: bool | None = None) -> RunOutcome:
     """Run ``config`` into the directory ``out`` (default: a new ``results/<date>-<time>-<config>``).
 
     ``resume`` continues the run in ``out`` (which must hold a run of the same configuration), skipping rows
     that exist. ``progress``: None shows a bar when stderr is a terminal, True always, False never.
     Raises ``ResultsError`` (a ``ConfigError``) when the directory is in use by another run, damaged, or
-    cannot be written; whatever was written before stays.
+    cannot be written; whatever was written before stays. ``phase(name)`` is called as each phase starts
+    (``build``, ``reference``, ``compile``, ``accuracy``, ``timing``, ``combine``, then ``done``), for ``ldbench scale``.
+    ``batch=False`` solves every piece call by call (the rows are the same; ``ldbench scale`` and the tests
+    compare the two paths). ``worker_pieces``: the workers build the sets' pieces and their reference
+    (default: with ``dask``, for sets that can be built piece by piece, when timing and invariance are off).
     """
     say = note or (lambda text: print(text, file=sys.stderr))
     kind = executor or config.executor or DEFAULT_EXECUTOR
@@ -205,7 +210,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
         faulthandler.enable()
     try:
         with guard.watch_user_interrupt():
-            return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say)
+            return _run(config, path, resume, kind, jobs, scheduler, plugins, progress, say, phase or (lambda name: None),
+                        batch, worker_pieces)
     except BaseException as exc:
         if created and not (path / results.RUN_FILE).exists():  # nothing of a run was written: leave no trace
             lock.release()
@@ -221,7 +227,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
 
 
 def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | None,
-         scheduler: str | None, plugins: tuple[str, ...], progress: bool | None, say) -> RunOutcome:
+         scheduler: str | None, plugins: tuple[str, ...], progress: bool | None, say, phase,
+         batch: bool = True, worker_pieces: bool | None = None) -> RunOutcome:
     t_start = time.perf_counter()
     durations: dict[str, float] = {}
     rd = results.RunDirectory(path)
@@ -237,7 +244,11 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
             raise ConfigError(f"--out {str(rd.path)!r} holds a run already; use --resume or another directory")
         info = {"format": "ldbench-run-1", "identity": identity}
     rd.create()
-    plan = make_plan(config, plugins, note=say, timer=durations)
+    # With dask, the workers build the pieces of a set that can be built piece by piece, and compute their
+    # share of its reference; the timing and invariance samples need the instances in the driver.
+    pieces = kind == "dask" if worker_pieces is None else worker_pieces
+    pieces = pieces and not config.timing.enabled and not config.invariance.enabled
+    plan = make_plan(config, plugins, note=say, timer=durations, phase=phase, worker_pieces=pieces)
     prov = results.provenance()
     info.setdefault("created", prov["date"])  # provenance is gathered once: the package versions are slow to read
     info.update({
@@ -251,16 +262,23 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     rd.write_run(info)
 
     if kind != "dask" or scheduler is None:  # workers on this machine share this process's numba cache
+        phase("compile")
         durations["compile_s"] = _warm_up(plan, say)
     limits = _limits(config)
     failures: list[str] = []
     work_seconds: dict[str, dict[str, dict[str, float]]] = {}  # kind -> set -> method key -> worker seconds
     lost = inflight.recover(rd.chunks)
-    forced = {}
+    forced, per_call = {}, set()
     if lost is not None:
-        forced = _recovered(lost, plan, rd, say)
+        if lost.get("phase") == "solve_batch" and lost.get("kind") == "solve":
+            # the process ended in a batch: that method's pieces run call by call, which isolates the instance
+            say(f"ldbench: the previous run's process ended during solve_batch of {lost.get('key')} on set "
+                f"{lost.get('set')!r}; its pieces are solved call by call")
+            per_call.add((lost.get("set"), lost.get("key")))
+        else:
+            forced = _recovered(lost, plan, rd, say)
     token = f"{os.getpid()}-{time.time_ns()}"
-    solve_calls, inv_calls, timing_calls, blobs = pending_work(plan, rd, token, forced)
+    solve_calls, inv_calls, timing_calls, blobs = pending_work(plan, rd, token, forced, per_call, batch)
     for line in rd.set_aside_damaged():
         say(f"ldbench: {line}")
     timed_out = rd.keys_with_status("timeout")  # (set, method key) with a timeout row: not timed
@@ -280,6 +298,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     try:
         with make_executor(kind, jobs, scheduler, limits, record) as ex:
             if solve_calls or inv_calls:
+                phase("accuracy")
                 t0 = time.perf_counter()
                 bar.phase("solving")
                 handles = {}
@@ -290,6 +309,8 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                     calls.append((task, handles[task.payload], plan.plugins, limits))
                 for i, res, exc in ex.map(calls, with_streak):
                     task = calls[i][0]
+                    if isinstance(blobs[task.payload], Blob):
+                        blobs[task.payload].done()  # its pickle goes once every method of the piece is done
                     if exc is not None:
                         failures.append(f"{task.kind} {task.set} {task.key}: {type(exc).__name__}: {exc}")
                         bar.write(f"ldbench: piece of work failed: {failures[-1]}")
@@ -303,6 +324,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                     bar.update(task.units)
                 durations["solve_s"] = time.perf_counter() - t0
             if timing_calls:
+                phase("timing")
                 t0 = time.perf_counter()
                 bar.phase("timing")
                 # on one worker of the same pool (dask: one local worker process of its own), alone
@@ -314,32 +336,32 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
         if record is not None:
             record.close()
 
+    phase("combine")
     t0 = time.perf_counter()
     current, order = plan.current_hashes, plan.order
     tim = rd.combine("timings", current, order)
     inv = rd.combine("invariance", current, order)
     samples = rd.combine_table("timing_samples", current, order)
     rd.finish("timing_samples", samples)
-    sol_table = results.merge_timings(rd.combine_table("solutions", current, order), tim)
-    rd.finish("solutions", sol_table)
+    rows = combine.write_solutions(rd, current, order, tim)  # streamed: the rows are not held in memory
     rd.finish("timings", tim)
     rd.finish("invariance", inv)
-    sol = sol_table.to_pandas()
     expected = sum(len(plan.sets[m.set]) for m in plan.methods)
-    complete = not failures and len(sol) == expected
+    complete = not failures and rows == expected
     if complete:
         rd.remove_chunks()
     durations["combine_s"] = time.perf_counter() - t0
     durations["total_s"] = time.perf_counter() - t_start
     info["state"] = "complete" if complete else "incomplete"
-    info["rows"] = {"solutions": len(sol), "expected": expected, "timings": len(tim), "invariance": len(inv)}
+    info["rows"] = {"solutions": rows, "expected": expected, "timings": len(tim), "invariance": len(inv)}
     info["durations"] = {k: round(v, 3) for k, v in durations.items()}
     info["failures"] = failures
     info["work_seconds"] = {kind: {name: {k: round(v, 4) for k, v in per.items()} for name, per in sets.items()}
                             for kind, sets in work_seconds.items()}
     info["finished"] = results.now()
     rd.write_run(info)
-    loaded = results.RunResults(rd.path, info, sol, tim, inv, samples.to_pandas())
+    phase("done")
+    loaded = results.RunResults(rd.path, info, None, tim, inv, samples.to_pandas(), rows=rows)
     return RunOutcome(rd.path, plan, loaded, durations, failures, plan.notes)
 
 

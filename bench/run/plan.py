@@ -74,9 +74,36 @@ def _family(spec: str) -> str:
     return methods.registry.parse(spec)[0]
 
 
+class PieceSet:
+    """A set the driver does not build: its workers build their pieces (``problems.get_slice``) and compute
+    their share of the reference. Known here: name, options and size, and that it is not a trajectory set."""
+
+    is_trajectory = False
+
+    def __init__(self, name: str, options: dict, size: int) -> None:
+        self.name, self.options, self.size = name, dict(options), int(size)
+
+    def __len__(self) -> int:
+        return self.size
+
+
+def _pieces_possible(name: str, options: dict) -> bool:
+    """Whether workers can build pieces of the set on their own: its module builds a piece without the rest
+    (``build_slice``) and the set is not a trajectory set (a trajectory is never split)."""
+    if getattr(problems.set_info(name).module, "build_slice", None) is None:
+        return False
+    n = problems.set_size(name, **options)
+    return n == 0 or not problems.get_slice(name, 0, 1, **options).is_trajectory
+
+
 def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference: bool = True,
-              note: Callable[[str], None] | None = None, timer: dict | None = None) -> Plan:
-    """Resolve ``config`` into sets and configured methods (``MethodError`` / ``ConfigError`` on bad names)."""
+              note: Callable[[str], None] | None = None, timer: dict | None = None,
+              phase: Callable[[str], None] | None = None, worker_pieces: bool = False) -> Plan:
+    """Resolve ``config`` into sets and configured methods (``MethodError`` / ``ConfigError`` on bad names);
+    ``phase("build")`` and ``phase("reference")`` are called as those parts start. ``worker_pieces``: a set
+    that workers can build piece by piece (``_pieces_possible``) is left to them (a ``PieceSet``), reference
+    included."""
+    phase = phase or (lambda name: None)
     plugins = tuple(str(Path(p).expanduser().resolve()) for p in plugins)
     registry = methods.discover(plugins)
     notes: list[str] = []
@@ -112,8 +139,11 @@ def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference:
                     hashes[id(method)] = results.method_hash(method)
                 planned.append(PlannedMethod(spec.name, text, index, method, hashes[id(method)]))
     # Sets are built once the method strings are known to be good (a typo should not cost the build).
+    phase("build")
     t0 = time.perf_counter()
-    sets = {spec.name: problems.get_set(spec.name, **spec.options) for spec in config.sets}
+    sets = {spec.name: (PieceSet(spec.name, spec.options, problems.set_size(spec.name, **spec.options))
+                        if worker_pieces and _pieces_possible(spec.name, spec.options)
+                        else problems.get_set(spec.name, **spec.options)) for spec in config.sets}
     for name, pset in sets.items():
         if len(pset) > config.limits.instances:  # a set whose module could not say its size in advance
             raise ConfigError(f"set {name!r} has {len(pset)} instances; the limit is {config.limits.instances} "
@@ -122,9 +152,10 @@ def make_plan(config: RunConfig, plugins: Iterable[str] = (), *, with_reference:
         timer["build_sets_s"] = time.perf_counter() - t0
     references: dict[str, Any] = {}
     if with_reference:
+        phase("reference")
         t0 = time.perf_counter()
         for name in sets:
-            if any(m.set == name for m in planned):
+            if any(m.set == name for m in planned) and not isinstance(sets[name], PieceSet):
                 references[name] = reference.get_reference(sets[name])
         if timer is not None:
             timer["reference_s"] = time.perf_counter() - t0
@@ -142,6 +173,9 @@ def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarr
     """The set cut into chunks of runs (index arrays solved in order with ``reset`` before each run):
     every instance its own run, or for a trajectory set every trajectory; a chunk holds whole runs, up to
     ``chunk_size`` instances (a longer trajectory is one chunk by itself)."""
+    if isinstance(pset, PieceSet):
+        return [[np.array([i]) for i in range(a, min(a + chunk_size, len(pset)))]
+                for a in range(0, len(pset), chunk_size)]
     if pset.is_trajectory:
         runs = [idx for _, idx in pset.trajectories()]
     else:
@@ -164,10 +198,12 @@ def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarr
 class Payload:
     """What a worker needs for one chunk of a set, pickled once and shared by every method of the set."""
 
-    pset: problems.ProblemSet        # the chunk's instances (positions 0..k-1)
+    pset: problems.ProblemSet | None  # the chunk's instances (positions 0..k-1)
     indices: np.ndarray              # their indices in the whole set
     runs: list[np.ndarray]           # runs as positions into ``pset``
     reference: metrics.ReferenceArrays | None
+    # (set name, options, start, stop): the worker builds the instances and their reference (a PieceSet)
+    recipe: tuple | None = None
 
 
 DIED = "worker process died"  # the start of the message of a row whose solve ended its worker process
@@ -234,6 +270,7 @@ class Task:
     timing: TimingSpec | None = None
     retries: int = 0     # times the piece was given to a fresh worker after its worker died outside a call
     instances: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # payload positions -> set indices
+    batch: bool = True   # a method with the capability "batch" may solve the piece with solve_batch
 
 
 @dataclass
@@ -263,11 +300,44 @@ def _blob(value) -> bytes:
     return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict | None = None):
+class Blob:
+    """A payload of a piece of work, pickled when it is first handed out and dropped when the last method
+    that uses it is done (``done``), so that the driver holds the pickles of the pieces in flight, not of
+    the run. It pickles as its bytes: a worker process receives ``bytes``."""
+
+    def __init__(self, make: Callable[[], bytes]) -> None:
+        self.make = make
+        self.value: bytes | None = None
+        self.users = 0
+
+    def get(self) -> bytes:
+        if self.value is None:
+            self.value = self.make()
+        return self.value
+
+    def done(self) -> None:
+        self.users -= 1
+        if self.users <= 0:
+            self.value = None
+
+    def __reduce__(self):
+        return bytes, (self.get(),)
+
+
+def _piece_blob(pset: problems.ProblemSet, idx: np.ndarray, runs: list[np.ndarray],
+                ref_all: metrics.ReferenceArrays | None) -> bytes:
+    # the derived matrices are computed on a copy of the piece, so that the driver's set does not keep them
+    # (per instance, twice its own size) for the rest of the run
+    piece = _derived(pickle.loads(_blob(pset[idx])))
+    return _blob(Payload(piece, idx, runs, None if ref_all is None else ref_all.take(idx)))
+
+
+def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict | None = None,
+                 per_call: set | frozenset = frozenset(), batch: bool = True):
     """The pieces of work not done yet: solve calls, invariance calls, timing calls (each ``(Task, None)``)
     and the payload blobs (pickled bytes, by id). ``forced`` maps ``(set, instance, method_key, method_hash)``
     to ``(status, message)`` for rows to record without solving them (an instance whose solve ended the
-    process of an earlier run)."""
+    process of an earlier run); the methods of ``per_call`` (``(set, method_key)``) do not use ``solve_batch``, nor any method with ``batch=False``."""
     config = plan.config
     forced = forced or {}
     done_rows = rd.done_keys("solutions")
@@ -293,12 +363,17 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
                 continue
             position = {int(i): k for k, i in enumerate(idx)}
             local_runs = [np.array([position[int(i)] for i in run]) for run in runs]
-            sub_ref = None if ref_all is None else ref_all.take(idx)
             bid = len(blobs)
-            blobs[bid] = _blob(Payload(_derived(pset[idx]), idx, local_runs, sub_ref))
+            if isinstance(pset, PieceSet):  # a recipe of a few bytes, not the instances
+                recipe = (name, pset.options, int(idx[0]), int(idx[-1]) + 1)
+                blobs[bid] = _blob(Payload(None, idx, local_runs, None, recipe))
+            else:
+                blobs[bid] = Blob(functools.partial(_piece_blob, pset, idx, local_runs, ref_all))
+            if isinstance(blobs[bid], Blob):
+                blobs[bid].users = len(todo_by_method)
             for pm, todo in todo_by_method:
                 task = Task("solve", name, pm.spec, pm.index, pm.key, pm.hash, bid, token, todo, len(todo),
-                            instances=idx)
+                            instances=idx, batch=batch and (name, pm.key) not in per_call)
                 task.forced = {k: (*forced[(name, int(idx[k]), pm.key, pm.hash)], None, None, np.nan) for k in todo
                                if (name, int(idx[k]), pm.key, pm.hash) in forced}
                 solve_calls.append((task, None))
@@ -330,3 +405,26 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
                     timing_calls.append((Task("timing", name, pm.spec, pm.index, pm.key, pm.hash, bid, token,
                                               np.arange(len(indices)), units, timing=spec, instances=indices), None))
     return solve_calls, inv_calls, timing_calls, blobs
+
+
+_BUILT: dict[tuple[str, int], bytes] = {}
+
+
+def built_payload(task: Task, blob: bytes) -> bytes:
+    """The payload with its instances: a recipe (``Payload.recipe``) is built here, once per worker for
+    every method of the piece: the instances with ``problems.get_slice`` (bit-identical to the same
+    instances of the whole set) and their reference with ``reference.compute_reference``."""
+    key = (task.token, task.payload)
+    if key in _BUILT:
+        return _BUILT[key]
+    payload = pickle.loads(blob)
+    if payload.recipe is None:
+        return blob
+    name, options, start, stop = payload.recipe
+    pset = _derived(problems.get_slice(name, start, stop, **options))
+    ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
+    built = pickle.dumps(Payload(pset, payload.indices, payload.runs, ref), protocol=pickle.HIGHEST_PROTOCOL)
+    if len(_BUILT) >= 4:
+        _BUILT.pop(next(iter(_BUILT)))
+    _BUILT[key] = built
+    return built
