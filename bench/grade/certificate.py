@@ -354,20 +354,69 @@ def phase_one(p: problems.LoadProblem, torque_limits: bool = True, facets: int |
     """Least achievable scaled violation ``min_f max_j excess_j / scale_j`` subject to L f = Y (an LP, HiGHS);
     NaN if the LP solver fails. On contact instances the rows of the pyramids with ``facets`` sides (the
     exact cones need the conic phase one of ``contact_reference``)."""
-    from scipy.optimize import linprog
+    return phase_one_rows(limit_rows(p, torque_limits, facets), np.asarray(p.L), np.asarray(p.Y))
 
-    rows = limit_rows(p, torque_limits, facets)
+
+_HIGHS = {}
+
+
+def _highs():
+    """One HiGHS object per process, reused (making one costs about as much as solving the LP); its
+    banner, written once to file descriptor 1 when the first object is made, is sent to devnull."""
+    import os
+    import sys
+
+    import highspy
+
+    h = _HIGHS.get(os.getpid())
+    if h is None:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 1)
+                h = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+        for option, value in (("output_flag", False), ("presolve", "off"), ("solver", "simplex")):
+            h.setOptionValue(option, value)  # presolve costs more than it saves on 13 columns
+        _HIGHS.clear()
+        _HIGHS[os.getpid()] = h
+    return h
+
+
+def phase_one_rows(rows: Rows, L: np.ndarray, Y: np.ndarray) -> float:
+    """``phase_one`` over given rows: ``min t`` subject to ``L f = Y``, ``G_j f - scale_j t <= upper_j``,
+    ``-G_j f - scale_j t <= -lower_j``, ``t >= 0``, solved by HiGHS through ``highspy`` (the solver
+    behind scipy's ``linprog(method="highs")``, without its per-call overhead of a few ms)."""
+    import highspy
+
     if len(rows.cones):
         raise ValueError("phase_one: an instance with friction cones needs a facets count (or the conic phase one)")
     s = rows.scale
     up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
     if not (up.any() or lo.any()):
         return 0.0
-    A_ub = np.vstack([np.hstack([rows.G[up], -s[up, None]]), np.hstack([-rows.G[lo], -s[lo, None]])])
-    b_ub = np.concatenate([rows.upper[up], -rows.lower[lo]])
-    A_eq = np.hstack([np.asarray(p.L), np.zeros((6, 1))])
-    c = np.zeros(13)
-    c[-1] = 1.0
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.asarray(p.Y),
-                  bounds=[(None, None)] * 12 + [(0.0, None)], method="highs")
-    return float(res.x[-1]) if res.status == 0 else float("nan")
+    inf = highspy.kHighsInf
+    A = np.vstack([np.hstack([rows.G[up], -s[up, None]]), np.hstack([-rows.G[lo], -s[lo, None]]),
+                   np.hstack([L, np.zeros((6, 1))])])
+    n_ub = int(up.sum() + lo.sum())
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = 13, A.shape[0]
+    lp.col_cost_ = np.r_[np.zeros(12), 1.0]
+    lp.col_lower_ = np.r_[np.full(12, -inf), 0.0]
+    lp.col_upper_ = np.full(13, inf)
+    lp.row_lower_ = np.r_[np.full(n_ub, -inf), Y]
+    lp.row_upper_ = np.r_[rows.upper[up], -rows.lower[lo], Y]
+    cols = np.flatnonzero(A.T)  # column-wise sparse form of A
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = np.searchsorted(cols, np.arange(14) * A.shape[0]).astype(np.int32)
+    lp.a_matrix_.index_ = (cols % A.shape[0]).astype(np.int32)
+    lp.a_matrix_.value_ = A.T.reshape(-1)[cols]
+    h = _highs()
+    h.passModel(lp)
+    h.run()
+    if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return float("nan")
+    return float(h.getSolution().col_value[12])

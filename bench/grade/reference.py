@@ -41,15 +41,15 @@ import numpy as np
 from ldbench import problems
 from ldbench.problems.contact import DEFAULT_FACETS
 
-from . import contact_reference
+from . import contact_reference, reference_batch
 from .certificate import (  # noqa: F401 - the certificate's names are part of this module's interface
     ACTIVE_TOL, AGREE_TOL, APEX_DIRECTIONS, CANDIDATE_TOL, COMPLEMENTARITY_TOL, INFEASIBLE_MARGIN, KKT,
     PRIMAL_TOL, STATIONARITY_TOL, Rows, _kkt, _solve_daqp, _solve_quadprog, check_kkt, contact_rows, limit_rows,
-    phase_one, solve_quadprog_guarded,
+    phase_one, phase_one_rows, solve_quadprog_guarded,
 )
 
 # Bump when anything that changes the stored numbers changes.
-CODE_VERSION = "4"
+CODE_VERSION = "5"
 VERDICTS = ("optimal", "infeasible", "flagged")
 PYRAMID_FACETS = DEFAULT_FACETS  # sides of the pyramid reference (the methods' default)
 
@@ -169,31 +169,46 @@ def _solve_one(p: problems.LoadProblem, L: np.ndarray, Y: np.ndarray) -> dict:
     """The reference of one instance; ``L``, ``Y`` are p's (passed in from the set's stacked arrays)."""
     w = np.asarray(p.weights)
     if p.contacts is None:
-        out = _solve_linear(p, w, L, Y, limit_rows(p))
+        out = _solve_linear(w, L, Y, limit_rows(p))
         out.update(pyramid_verdict=out["verdict"], pyramid_f=out["f"], pyramid_note=out["note"], grip_min=np.nan,
                    active_contact=False)
         return out
     out = contact_reference.solve_exact(p, w, L, Y, limit_rows(p))
-    pyramid = _solve_linear(p, w, L, Y, limit_rows(p, facets=PYRAMID_FACETS), PYRAMID_FACETS)
+    pyramid = _solve_linear(w, L, Y, limit_rows(p, facets=PYRAMID_FACETS), PYRAMID_FACETS)
     out.update(pyramid_verdict=pyramid["verdict"], pyramid_f=pyramid["f"], pyramid_note=pyramid["note"])
     return out
 
 
-def _solve_linear(p: problems.LoadProblem, w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows,
-                  facets: int | None = None) -> dict:
+def _solve_linear(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, facets: int | None = None) -> dict:
     """The QP reference (module docstring) over the linear ``rows`` (no cones)."""
-    out = {"verdict": "flagged", "f": np.full(12, np.nan), "primal": np.nan, "stationarity": np.nan,
-           "complementarity": np.nan, "solver_gap": np.nan, "margin": np.nan, "note": "",
-           "active_bounds": np.zeros(12, bool), "active_joint": False}
     if not rows.limited.any():
-        f = weighted_min_norm(w, L, Y)
-        kkt = _kkt(w, L, Y, rows, f)
-        out.update(verdict="optimal" if kkt.ok else "flagged", f=f, primal=kkt.primal,
-                   stationarity=kkt.stationarity, complementarity=kkt.complementarity, solver_gap=0.0,
-                   note="" if kkt.ok else f"closed form fails KKT: {kkt.failures()}")
-        return out
+        return _decide_closed_form(w, L, Y, rows, weighted_min_norm(w, L, Y))
     status_a, fa = _solve_daqp(w, L, Y, rows)
     status_b, fb = (_solve_quadprog if facets is None else solve_quadprog_guarded)(w, L, Y, rows)
+    return _decide(w, L, Y, rows, status_a, fa, status_b, fb)
+
+
+def _blank() -> dict:
+    return {"verdict": "flagged", "f": np.full(12, np.nan), "primal": np.nan, "stationarity": np.nan,
+            "complementarity": np.nan, "solver_gap": np.nan, "margin": np.nan, "note": "",
+            "active_bounds": np.zeros(12, bool), "active_joint": False}
+
+
+def _decide_closed_form(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, f: np.ndarray) -> dict:
+    """The verdict on the closed-form optimum ``f`` of an instance without limits."""
+    out = _blank()
+    kkt = _kkt(w, L, Y, rows, f)
+    out.update(verdict="optimal" if kkt.ok else "flagged", f=f, primal=kkt.primal,
+               stationarity=kkt.stationarity, complementarity=kkt.complementarity, solver_gap=0.0,
+               note="" if kkt.ok else f"closed form fails KKT: {kkt.failures()}")
+    return out
+
+
+def _decide(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, status_a: str, fa: np.ndarray | None,
+            status_b: str, fb: np.ndarray | None) -> dict:
+    """The verdict on the two solvers' answers (module docstring): both certified by ``check_kkt`` and
+    agreeing, infeasible by both and the phase-one LP, or flagged with a note saying why."""
+    out = _blank()
     if fa is not None and fb is not None:
         ka, kb = _kkt(w, L, Y, rows, fa), _kkt(w, L, Y, rows, fb)
         gap = float(np.abs(fa - fb).max() / max(np.abs(fa).max(), np.finfo(float).tiny))
@@ -210,7 +225,7 @@ def _solve_linear(p: problems.LoadProblem, w: np.ndarray, L: np.ndarray, Y: np.n
         out.update(verdict="optimal", active_bounds=active[:12], active_joint=bool(active[12:].any()))
         return out
     if status_a == "infeasible" and status_b == "infeasible":
-        margin = phase_one(p, facets=facets)
+        margin = phase_one_rows(rows, L, Y)
         out["margin"] = margin
         if margin > INFEASIBLE_MARGIN:
             out["verdict"] = "infeasible"
@@ -228,37 +243,109 @@ def _solve_linear(p: problems.LoadProblem, w: np.ndarray, L: np.ndarray, Y: np.n
             return out
     out["note"] = f"daqp: {status_a}; quadprog: {status_b}"
     if "infeasible" in (status_a, status_b):
-        out["margin"] = phase_one(p, facets=facets)
+        out["margin"] = phase_one_rows(rows, L, Y)
     return out
 
 
+_FLOAT_FIELDS = ("primal", "stationarity", "complementarity", "solver_gap", "margin", "grip_min")
+
+
 def compute_reference(pset: problems.ProblemSet) -> Reference:
-    """The reference of every instance of ``pset`` (no cache)."""
+    """The reference of every instance of ``pset`` (no cache): rigid grasps in array form, a chunk at a
+    time (``reference_batch``), contact grasps one by one."""
     n = len(pset)
-    L, Y = (np.asarray(pset.L), np.asarray(pset.Y)) if n else ((), ())
-    results = [_solve_one(p, L[i], Y[i]) for i, p in enumerate(pset)]
-    verdict = np.array([r["verdict"] for r in results], dtype=str) if n else np.zeros(0, dtype=str)
-    f = np.array([r["f"] for r in results], dtype=float).reshape(n, 12)
+    L, Y = (np.asarray(pset.L), np.asarray(pset.Y)) if n else (np.zeros((0, 6, 12)), np.zeros((0, 6)))
     weights = np.asarray(pset.weights) if n else np.zeros((0, 12))
-    optimal = verdict == "optimal"
-    cost = np.where(optimal, 0.5 * np.einsum("ij,ij,ij->i", f, weights, f), np.nan)
-    active_bounds = np.array([r["active_bounds"] for r in results], dtype=bool).reshape(n, 12)
-    active_joint = np.array([r["active_joint"] for r in results], dtype=bool)
-    active_contact = np.array([r["active_contact"] for r in results], dtype=bool)
-    col = lambda k: np.array([r[k] for r in results], dtype=float)
-    text = lambda k: np.array([r[k] for r in results], dtype=str) if n else np.zeros(0, dtype=str)
-    pyramid_f = np.array([r["pyramid_f"] for r in results], dtype=float).reshape(n, 12)
-    pyramid_verdict = text("pyramid_verdict")
+    out = {"verdict": np.full(n, "flagged", dtype=object), "f": np.full((n, 12), np.nan),
+           "note": np.full(n, "", dtype=object), "active_bounds": np.zeros((n, 12), bool),
+           "active_joint": np.zeros(n, bool), "active_contact": np.zeros(n, bool),
+           **{k: np.full(n, np.nan) for k in _FLOAT_FIELDS}}
+    contact = np.asarray(pset.contact_arrays["present"], dtype=bool) if n else np.zeros(0, bool)
+    rigid = np.flatnonzero(~contact)
+    for start in range(0, len(rigid), reference_batch.CHUNK):
+        for idx, arms in _arm_groups(pset, rigid[start:start + reference_batch.CHUNK]):
+            _rigid_reference(idx, weights[idx], L[idx], Y[idx], pset.lower[idx], pset.upper[idx], arms, out)
+    pyramid = {"verdict": out["verdict"].copy(), "f": out["f"].copy(), "note": out["note"].copy()}
+    for i in np.flatnonzero(contact):
+        r = _solve_one(pset[int(i)], L[i], Y[i])
+        _store(out, i, r)
+        pyramid["verdict"][i], pyramid["f"][i], pyramid["note"][i] = r["pyramid_verdict"], r["pyramid_f"], r["pyramid_note"]
+    verdict, pyramid_verdict = out["verdict"].astype(str), pyramid["verdict"].astype(str)
+    f, pyramid_f = out["f"], pyramid["f"]
+    cost = np.where(verdict == "optimal", 0.5 * np.einsum("ij,ij,ij->i", f, weights, f), np.nan)
     pyramid_cost = np.where(pyramid_verdict == "optimal", 0.5 * np.einsum("ij,ij,ij->i", pyramid_f, weights, pyramid_f),
                             np.nan)
     return Reference(
         set_name=pset.name, key=reference_key(pset), verdict=verdict, f=f, cost=cost,
-        active=active_bounds.any(axis=1) | active_joint | active_contact, active_bounds=active_bounds,
-        active_joint=active_joint, primal=col("primal"), stationarity=col("stationarity"),
-        complementarity=col("complementarity"), solver_gap=col("solver_gap"), margin=col("margin"),
-        note=text("note"), active_contact=active_contact, pyramid_verdict=pyramid_verdict, pyramid_f=pyramid_f,
-        pyramid_cost=pyramid_cost, pyramid_note=text("pyramid_note"), grip_min=col("grip_min"),
+        active=out["active_bounds"].any(axis=1) | out["active_joint"] | out["active_contact"],
+        active_bounds=out["active_bounds"], active_joint=out["active_joint"],
+        **{k: out[k] for k in _FLOAT_FIELDS}, note=out["note"].astype(str), active_contact=out["active_contact"],
+        pyramid_verdict=pyramid_verdict, pyramid_f=pyramid_f, pyramid_cost=pyramid_cost,
+        pyramid_note=pyramid["note"].astype(str),
     )
+
+
+def _store(out: dict, i: int, r: dict) -> None:
+    for k in ("verdict", "f", "note", "active_bounds", "active_joint", *_FLOAT_FIELDS):
+        if k in r:
+            out[k][i] = r[k]
+    out["active_contact"][i] = bool(r.get("active_contact", False))
+
+
+def _arm_groups(pset: problems.ProblemSet, idx: np.ndarray):
+    """The instances ``idx`` in groups of one arms shape: (positions, stacked arms fields or None)."""
+    dofs = [None if p.arms is None else p.arms.dofs for p in (pset[int(i)] for i in idx)]
+    for shape in dict.fromkeys(dofs):
+        members = idx[[d == shape for d in dofs]]
+        if shape is None:
+            yield members, None
+        else:
+            sub = pset[members]
+            yield members, {a: np.asarray(sub.arm_array(a)) for a in ("J1", "J2", "bias1", "bias2", "tau_max1", "tau_max2")}
+
+
+def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarray, lower: np.ndarray,
+                     upper: np.ndarray, arms: dict | None, out: dict) -> None:
+    """The reference of rigid-grasp instances ``idx`` (module ``reference_batch``), written into ``out``."""
+    rows = reference_batch.stacked_rows(np.asarray(lower), np.asarray(upper), arms)
+    limited = (np.isfinite(rows.lower) | np.isfinite(rows.upper)).any(axis=1)
+    equal = (np.isfinite(rows.lower) & (rows.lower == rows.upper)).any(axis=1)
+    for j in np.flatnonzero(equal):  # equality rows: the per-instance path (independent_equalities)
+        _store(out, idx[j], _solve_linear(w[j], L[j], Y[j], rows.rows(j)))
+    free = np.flatnonzero(~limited)
+    if free.size:
+        f = np.array([weighted_min_norm(w[j], L[j], Y[j]) for j in free]).reshape(-1, 12)
+        sub = reference_batch.StackedRows(rows.G[free], rows.lower[free], rows.upper[free], rows.n_joint)
+        k = reference_batch.kkt_batch(w[free], L[free], Y[free], sub, f)
+        for t, j in enumerate(free):
+            if k["sure"][t]:
+                _store(out, idx[j], {"verdict": "optimal", "f": f[t], "primal": k["primal"][t], "solver_gap": 0.0,
+                                     "stationarity": k["stationarity"][t], "complementarity": k["complementarity"][t]})
+            else:
+                _store(out, idx[j], _decide_closed_form(w[j], L[j], Y[j], rows.rows(j), f[t]))
+    qp = np.flatnonzero(limited & ~equal)
+    if not qp.size:
+        return
+    sub = reference_batch.StackedRows(rows.G[qp], rows.lower[qp], rows.upper[qp], rows.n_joint)
+    w, L, Y = w[qp], L[qp], Y[qp]
+    status_a, fa, status_b, fb = reference_batch.solve_pair(w, L, Y, sub)
+    ka, kb = reference_batch.kkt_batch(w, L, Y, sub, fa), reference_batch.kkt_batch(w, L, Y, sub, fb)
+    with np.errstate(invalid="ignore"):
+        gap = reference_batch.solver_gap(fa, fb)
+    sure = ka["sure"] & kb["sure"] & (gap <= AGREE_TOL)
+    where = idx[qp]
+    ok = where[sure]
+    active = ka["active_lower"][sure] | ka["active_upper"][sure]
+    out["verdict"][ok] = "optimal"
+    out["f"][ok] = fa[sure]
+    for name in ("primal", "stationarity", "complementarity"):
+        out[name][ok] = ka[name][sure]
+    out["solver_gap"][ok] = gap[sure]
+    out["active_bounds"][ok] = active[:, :12]
+    out["active_joint"][ok] = active[:, 12:].any(axis=1)
+    for t in np.flatnonzero(~sure):
+        _store(out, where[t], _decide(w[t], L[t], Y[t], sub.rows(t), status_a[t], fa[t] if status_a[t] == "optimal" else None,
+                                      status_b[t], fb[t] if status_b[t] == "optimal" else None))
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -279,18 +366,19 @@ def reference_key(pset: problems.ProblemSet) -> str:
     if pset.has_contacts:
         head.update(clarabel=version("clarabel"), scs=version("scs"))
     h.update(json.dumps(head, sort_keys=True, default=str).encode())
-    for p in pset:
+    if len(pset):
         for name in _HASHED_FIELDS:
-            h.update(np.ascontiguousarray(getattr(p, name), dtype=float).tobytes())
-        if p.arms is not None:
-            for name in _HASHED_ARMS:
-                a = np.ascontiguousarray(getattr(p.arms, name), dtype=float)
+            h.update(np.ascontiguousarray(getattr(pset, name), dtype=float).tobytes())
+        for idx, arms in _arm_groups(pset, np.arange(len(pset))):
+            h.update(np.ascontiguousarray(idx, dtype=np.int64).tobytes())
+            for name in _HASHED_ARMS if arms is not None else ():
+                a = np.ascontiguousarray(arms[name], dtype=float)
                 h.update(str(a.shape).encode())
                 h.update(a.tobytes())
-        if p.contacts is not None:
-            for c in p.contacts:
-                h.update(np.ascontiguousarray([*c.frame.ravel(), c.mu, c.half_x, c.half_y], dtype=float).tobytes())
-        h.update(b"|")
+        if pset.has_contacts:
+            c = pset.contact_arrays
+            for name in ("present", "frame", "mu", "half"):
+                h.update(np.ascontiguousarray(c[name]).tobytes())
     return h.hexdigest()
 
 

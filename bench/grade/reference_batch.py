@@ -1,0 +1,188 @@
+"""The reference of the rigid-grasp instances of a set in array form (DESIGN section 5).
+
+The same QP, the same two exact solvers, the same certificate and the same decision as
+``reference._solve_linear``, arranged for speed: the constraint rows of a whole chunk of instances are
+stacked (``stacked_rows``), DAQP and quadprog are called in one tight loop on arrays built in advance
+(the same numbers in the same layout as the per-instance code, so their answers are bit for bit the same),
+and the KKT conditions of both answers are checked for the whole chunk at once (``kkt_batch``).
+
+``kkt_batch`` computes the residuals of ``certificate._kkt`` with the multipliers found by one batched QR
+least-squares solve instead of a bounded least-squares (BVLS) solve per instance. Where the columns of the
+stationarity system have full rank and every limit multiplier comes out > 0, that solution is the unique
+minimiser BVLS finds, so the residuals are the same up to rounding; an instance is taken as certified only
+there and when each residual is at most ``SURE`` times its tolerance. Every other instance (an answer
+missing, a residual near its tolerance, a degenerate or rank-deficient active set, the solvers apart by more
+than ``AGREE_TOL``) goes through ``reference._decide`` with the exact per-instance certificate, and so does
+infeasibility (the phase-one LP runs only where both solvers report it). Every verdict is therefore the
+one the per-instance code gives; tests/test_reference_batch.py checks it on every default set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .certificate import (
+    ACTIVE_TOL, AGREE_TOL, CANDIDATE_TOL, COMPLEMENTARITY_TOL, PRIMAL_TOL, STATIONARITY_TOL, Rows,
+)
+
+CHUNK = 2048   # instances per chunk: the stacked rows take about 1.2 KB (more with arms) per instance
+SURE = 1e-2    # a residual at most SURE x its tolerance cannot cross it by rounding
+_RANK_TOL = 1e-10
+_TINY = np.finfo(float).tiny
+_DAQP_INF = 1e30
+
+
+@dataclass(frozen=True)
+class StackedRows:
+    """``lower <= G f <= upper`` of n instances with the same number of rows: G (n, m, 12), lower and
+    upper (n, m); rows 12 .. 12 + n_joint - 1 are joint-torque rows (as ``certificate.limit_rows``)."""
+
+    G: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    n_joint: int
+
+    def __len__(self) -> int:
+        return self.G.shape[0]
+
+    def rows(self, i: int) -> Rows:
+        """Instance i's rows as ``certificate.Rows``."""
+        return Rows(self.G[i], self.lower[i], self.upper[i], self.n_joint)
+
+
+def stacked_rows(lower: np.ndarray, upper: np.ndarray, arms: dict | None = None) -> StackedRows:
+    """The rows of ``certificate.limit_rows`` for n instances at once: the 12 bounds on f and, with
+    ``arms`` (stacked ``J1, J2`` (n, 6, N_i), ``bias1, bias2``, ``tau_max1, tau_max2`` (n, N_i)), the
+    joint-torque rows ``-tau_max_i - bias_i <= J_i^T f_i <= tau_max_i - bias_i`` (eq. 1)."""
+    n = lower.shape[0]
+    G, lo, hi = [np.broadcast_to(np.eye(12), (n, 12, 12))], [lower], [upper]
+    n_joint = 0
+    if arms is not None:
+        for i in (1, 2):
+            J, bias, tau = arms[f"J{i}"], arms[f"bias{i}"], arms[f"tau_max{i}"]
+            block = np.zeros((n, J.shape[2], 12))
+            block[:, :, 6 * (i - 1):6 * i] = J.transpose(0, 2, 1)
+            G.append(block)
+            lo.append(-tau - bias)
+            hi.append(tau - bias)
+            n_joint += J.shape[2]
+    return StackedRows(np.ascontiguousarray(np.concatenate(G, axis=1)), np.concatenate(lo, axis=1),
+                       np.concatenate(hi, axis=1), n_joint)
+
+
+def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f: np.ndarray) -> dict[str, np.ndarray]:
+    """``certificate._kkt`` for n instances at once (module docstring): ``primal``, ``stationarity``,
+    ``complementarity`` (n,), ``active_lower``, ``active_upper`` (n, m) and ``sure`` (n,), True where the
+    instance is certified (every residual at most ``SURE`` x its tolerance, multipliers unique and > 0)."""
+    n, m = rows.lower.shape
+    G = rows.G
+    finite = np.isfinite(f).all(axis=1)
+    f = np.where(finite[:, None], f, 0.0)
+    absf = np.abs(f)
+    r = np.abs(np.einsum("nij,nj->ni", L, f) - Y)
+    size = np.maximum(np.abs(Y), np.einsum("nij,nj->ni", np.abs(L), absf))
+    residual = np.maximum(r[:, :3].max(axis=1) / np.maximum(size[:, :3].max(axis=1), _TINY),
+                          r[:, 3:].max(axis=1) / np.maximum(size[:, 3:].max(axis=1), _TINY))
+    g = np.einsum("nij,nj->ni", G, f)
+    with np.errstate(invalid="ignore"):  # inf - inf cannot occur (f finite); inf / unit is fine
+        up_slack = rows.upper - g
+        lo_slack = g - rows.lower
+    absG = np.abs(G)
+    row_size = np.maximum(np.einsum("nij,nj->ni", absG, absf), absG.max(axis=2) * absf.max(axis=1)[:, None])
+    unit_up = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.upper), np.abs(rows.upper), 0.0)), _TINY)
+    unit_lo = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.lower), np.abs(rows.lower), 0.0)), _TINY)
+    excess = np.maximum(np.maximum(-up_slack / unit_up, -lo_slack / unit_lo), 0.0)
+    primal = np.maximum(residual, excess.max(axis=1, initial=0.0))
+
+    # Stationarity: -grad = L^T nu + sum over candidate rows of (+G_j or -G_j) mu_j, mu_j >= 0.
+    grad = w * f
+    cand_up = up_slack <= CANDIDATE_TOL * unit_up
+    cand_lo = lo_slack <= CANDIDATE_TOL * unit_lo
+    count = cand_up.sum(axis=1) + cand_lo.sum(axis=1)
+    c_max = int(count.max(initial=0))
+    k = 6 + c_max
+    # candidates in the order of _kkt: upper-limit rows in row order, then lower-limit rows in row order
+    order = np.argsort(np.where(np.concatenate([cand_up, cand_lo], axis=1), np.arange(2 * m), 2 * m),
+                       axis=1, kind="stable")[:, :c_max]
+    real = np.arange(c_max)[None, :] < count[:, None]
+    row = order % m
+    sign = np.where(order < m, 1.0, -1.0) * real
+    cols = np.zeros((n, 12 + c_max, k))
+    cols[:, :12, :6] = L.transpose(0, 2, 1)
+    cols[:, :12, 6:] = (G[np.arange(n)[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
+    pad = ~real  # a padded column has a single 1 in its own extra row: its variable is exactly 0
+    cols[:, 12:, 6:] = np.eye(c_max)[None] * pad[:, None, :]
+    rhs = np.zeros((n, 12 + c_max))
+    rhs[:, :12] = -grad
+    q, rr = np.linalg.qr(cols)
+    diag = np.abs(np.diagonal(rr, axis1=1, axis2=2))
+    full_rank = diag.min(axis=1) > _RANK_TOL * np.maximum(diag.max(axis=1), _TINY)
+    rr = np.where(full_rank[:, None, None], rr, np.eye(k))
+    y = np.linalg.solve(rr, np.einsum("nij,ni->nj", q, rhs)[..., None])[..., 0]
+    mult = y[:, 6:]
+    positive = np.where(real, mult > 0, True).all(axis=1)
+    c12 = cols[:, :12]
+    terms = np.abs(grad) + np.einsum("nij,nj->ni", np.abs(c12), np.abs(y))
+    stationarity = np.abs(grad + np.einsum("nij,nj->ni", c12, y)).max(axis=1) / np.maximum(terms.max(axis=1), _TINY)
+    mu = np.zeros((n, m))
+    idx = np.arange(n)[:, None]
+    np.add.at(mu, (idx, row), np.where(real, mult, 0.0) * sign)
+    slack = np.where(mu > 0, up_slack, np.where(mu < 0, lo_slack, 0.0))
+    comp = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(np.einsum("ni,ni->n", f, grad), _TINY)
+    sure = (finite & full_rank & positive & (primal <= SURE * PRIMAL_TOL)
+            & (stationarity <= SURE * STATIONARITY_TOL) & (comp <= SURE * COMPLEMENTARITY_TOL))
+    return {"primal": primal, "stationarity": stationarity, "complementarity": comp,
+            "active_lower": lo_slack <= ACTIVE_TOL * unit_lo, "active_upper": up_slack <= ACTIVE_TOL * unit_up,
+            "sure": sure}
+
+
+def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -> tuple[list, np.ndarray, list, np.ndarray]:
+    """DAQP and quadprog on every instance (rows without an equality row ``lower == upper``; see
+    ``certificate._solve_daqp`` and ``_solve_quadprog``, whose inputs these are, number for number):
+    the two lists of statuses and the two answers (n, 12), NaN where a solver gave none."""
+    import daqp
+    import quadprog
+
+    n, m = rows.lower.shape
+    H = np.ascontiguousarray(np.einsum("ni,ij->nij", w, np.eye(12)))
+    A = np.ascontiguousarray(np.concatenate([rows.G[:, 12:], L], axis=1))
+    d_upper = np.ascontiguousarray(np.concatenate([np.where(np.isfinite(rows.upper), rows.upper, _DAQP_INF), Y], axis=1))
+    d_lower = np.ascontiguousarray(np.concatenate([np.where(np.isfinite(rows.lower), rows.lower, -_DAQP_INF), Y], axis=1))
+    sense = np.zeros(m + 6, dtype=np.intc)
+    sense[-6:] = 5
+    zeros = np.zeros(12)
+    status_a, status_b = ["optimal"] * n, ["optimal"] * n
+    fa, fb = np.full((n, 12), np.nan), np.full((n, 12), np.nan)
+    for i in range(n):
+        x, _, exitflag, _ = daqp.solve(H[i], zeros, A[i], d_upper[i], d_lower[i], sense, primal_tol=1e-12,
+                                       iter_limit=10000)
+        if exitflag >= 1:
+            fa[i] = x
+        else:
+            status_a[i] = "infeasible" if exitflag in (-1, -6) else f"daqp exitflag {exitflag}"
+    # quadprog: C^T x >= b with L f = Y first; the columns depend on which limits are finite, so the
+    # instances are grouped by that pattern and each group's matrices are built at once.
+    up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
+    pattern = np.packbits(np.concatenate([up, lo], axis=1), axis=1)
+    _, group = np.unique(pattern, axis=0, return_inverse=True)
+    for g in np.unique(group):
+        members = np.flatnonzero(group.reshape(-1) == g)
+        u, l = up[members[0]], lo[members[0]]
+        Gm = rows.G[members]
+        C = np.ascontiguousarray(np.concatenate([L[members].transpose(0, 2, 1), -Gm[:, u].transpose(0, 2, 1),
+                                                 Gm[:, l].transpose(0, 2, 1)], axis=2))
+        b = np.ascontiguousarray(np.concatenate([Y[members], -rows.upper[members][:, u], rows.lower[members][:, l]],
+                                                axis=1))
+        for j, i in enumerate(members):
+            try:
+                fb[i] = quadprog.solve_qp(H[i], zeros, C[j], b[j], 6)[0]
+            except ValueError as exc:
+                status_b[i] = "infeasible" if "inconsistent" in str(exc) else f"quadprog: {exc}"
+    return status_a, fa, status_b, fb
+
+
+def solver_gap(fa: np.ndarray, fb: np.ndarray) -> np.ndarray:
+    """``|fa - fb|_inf / |fa|_inf`` per instance (as ``reference._solve_linear``)."""
+    return np.abs(fa - fb).max(axis=1) / np.maximum(np.abs(fa).max(axis=1), _TINY)
