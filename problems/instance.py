@@ -10,6 +10,7 @@ instances to untrusted methods) still compares fingerprints: Python cannot stop 
 
 from __future__ import annotations
 
+import copyreg
 import json
 import math
 from dataclasses import dataclass, field, fields
@@ -455,21 +456,61 @@ def _contacts_at(cols: Mapping[str, np.ndarray], k: int) -> tuple[Contact, Conta
     return out[0], out[1]
 
 
+_FIELD_NAMES = tuple(f.name for f in fields(LoadProblem))
+_COLUMN_FLOATS = ("mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t")
+_COLUMN_SHAPES = {"mass": (), "inertia": (3, 3), **{k: (3,) for k in _VECTOR_FIELDS}, "lower": (12,),
+                  "upper": (12,), "weights": (12,), "sweep": (), "t": ()}
+
+
+def _column_defaults(n: int) -> dict[str, np.ndarray]:
+    """What ``LoadProblem`` puts in a field left out (None), for n instances."""
+    return {"accel": np.zeros((n, 3)), "omega": np.zeros((n, 3)), "alpha": np.zeros((n, 3)),
+            "gravity": np.broadcast_to(np.asarray(rigid_body.STANDARD_GRAVITY, dtype=float), (n, 3)),
+            "lower": np.full((n, 12), -np.inf), "upper": np.full((n, 12), np.inf), "weights": np.ones((n, 12)),
+            "sweep": np.full(n, np.nan), "t": np.full(n, np.nan)}
+
+
+def _frozen_column(a: np.ndarray) -> np.ndarray:
+    """``a`` over an immutable buffer (as ``_frozen``, for any dtype: labels are str columns)."""
+    a = np.ascontiguousarray(a)
+    return np.frombuffer(a.tobytes(), dtype=a.dtype).reshape(a.shape)
+
+
+def _restore_set(name: str, options: dict, meta: dict, packed: tuple) -> "ProblemSet":
+    columns = {}
+    for key, dtype, shape, buf in packed:
+        target = columns
+        for part in key[:-1]:
+            target = target.setdefault(part, {})
+        target[key[-1]] = np.frombuffer(buf, dtype=dtype).reshape(shape)  # read-only over the pickle's bytes
+    return ProblemSet._from_columns(name, columns, options, meta)
+
+
 class ProblemSet(Sequence[LoadProblem]):
     """An ordered, named collection of ``LoadProblem`` with stacked (struct-of-arrays) views.
 
     ``options`` are the options the set was built with; ``meta`` is free JSON-compatible metadata
     (description, construction rule, measured fractions). Trajectory sets keep instances in time order,
     grouped by ``name``.
+
+    A set is made from instances (``ProblemSet(name, problems)``) or from stacked arrays
+    (``ProblemSet.from_arrays``), validated at once with the rules of ``LoadProblem``. A set made from
+    arrays keeps only the arrays: ``s[i]`` makes instance i on first use as a light view on them (its
+    fields are views of the stacked rows, nothing is validated again) and keeps it, so that ``s[i] is
+    s[i]``; slices, pickles and ``save`` work on the arrays and build no instance.
     """
 
     def __init__(self, name: str, problems: Sequence[LoadProblem], options: Mapping[str, Any] | None = None,
                  meta: Mapping[str, Any] | None = None) -> None:
         self.name = str(name)
-        self.problems: tuple[LoadProblem, ...] = tuple(problems)
-        for i, p in enumerate(self.problems):
+        self._problems: tuple[LoadProblem, ...] | None = tuple(problems)
+        self._columns: dict | None = None
+        for i, p in enumerate(self._problems):
             if not isinstance(p, LoadProblem):
                 raise ProblemError(f"problems[{i}]: {type(p).__name__} is not a LoadProblem")
+        self._set_labels(options, meta)
+
+    def _set_labels(self, options, meta) -> None:
         self.options = dict(options or {})
         self.meta = dict(meta or {})
         try:
@@ -477,35 +518,127 @@ class ProblemSet(Sequence[LoadProblem]):
         except (TypeError, ValueError) as exc:
             raise ProblemError(f"options/meta of set {self.name!r} are not JSON-compatible ({exc})") from None
 
+    @classmethod
+    def from_arrays(cls, name: str, columns: Mapping[str, Any], options: Mapping[str, Any] | None = None,
+                    meta: Mapping[str, Any] | None = None) -> "ProblemSet":
+        """A set from stacked fields, one row per instance: ``mass`` (n,), ``inertia`` (n, 3, 3), ``r1``,
+        ``r2`` and optionally ``accel``, ``omega``, ``alpha``, ``gravity`` (n, 3), ``lower``, ``upper``,
+        ``weights`` (n, 12), ``sweep``, ``t`` (n,), the labels ``set``, ``name``, ``family`` (n,) str,
+        ``extra`` (a mapping of names to (n, ...) arrays), ``arms`` (a mapping of the ``Arms`` fields,
+        stacked: ``J1`` (n, 6, N1), ..., ``scene`` (n,) str) and ``contacts`` (the columns ``save`` writes:
+        ``contacts_present``, ``contacts_normal``, ``contacts_mu``, ``contacts_half``, ``contacts_axis``).
+        Every rule of ``LoadProblem`` is checked on all rows at once; the first instance that breaks one
+        raises the ``ProblemError`` it raises alone, prefixed with ``instance i: ``."""
+        from .stacked import validate_columns
+
+        return cls._from_columns(name, validate_columns(columns), options, meta)
+
+    @classmethod
+    def _from_columns(cls, name: str, columns: dict, options, meta, root=None) -> "ProblemSet":
+        """A set over validated ``columns``; ``root`` = (columns, views, positions) of the set it was taken
+        from, whose instances it shares (``s[[1, 3]][0] is s[1]``)."""
+        self = object.__new__(cls)
+        self.name = str(name)
+        self._problems = None
+        columns.setdefault("extra", {})  # an empty mapping leaves no trace in a pickle
+        self._columns = columns
+        n = len(columns["mass"])
+        self._root = root if root is not None else (columns, [None] * n, np.arange(n))
+        self._set_labels(options, meta)
+        return self
+
+    @property
+    def problems(self) -> tuple[LoadProblem, ...]:
+        """Every instance (made now from the arrays if the set was made from arrays)."""
+        if self._problems is None:
+            self._problems = tuple(self[i] for i in range(len(self)))
+        return self._problems
+
+    @property
+    def columns(self) -> Mapping[str, Any] | None:
+        """The stacked fields of a set made from arrays (``from_arrays``), None for a set made from instances."""
+        return None if self._columns is None else MappingProxyType(self._columns)
+
+    def __reduce__(self):
+        if self._columns is None:
+            return copyreg.__newobj__, (type(self),), self.__dict__
+        packed = []
+
+        def walk(prefix, mapping):
+            for key, value in mapping.items():
+                if isinstance(value, Mapping):
+                    walk((*prefix, key), value)
+                else:
+                    a = np.ascontiguousarray(value)
+                    packed.append(((*prefix, key), a.dtype.str, a.shape, a.tobytes()))
+
+        walk((), self._columns)
+        return _restore_set, (self.name, self.options, self.meta, tuple(packed))
+
     def __len__(self) -> int:
-        return len(self.problems)
+        return len(self._problems) if self._problems is not None else len(self._columns["mass"])
 
     def __iter__(self) -> Iterator[LoadProblem]:
-        return iter(self.problems)
+        if self._problems is not None:
+            return iter(self._problems)
+        return (self[i] for i in range(len(self)))
 
     def __getitem__(self, index):
         if isinstance(index, (int, np.integer)):
-            return self.problems[index]
+            if self._problems is not None:
+                return self._problems[index]
+            i = range(len(self))[index]  # IndexError and negative indices as for a tuple
+            columns, views, positions = self._root
+            k = int(positions[i])
+            view = views[k]
+            if view is None:
+                from .stacked import instance_view
+
+                view = views[k] = instance_view(columns, k)
+            return view
+        if self._columns is not None:
+            from .stacked import take_columns
+
+            if isinstance(index, slice):
+                rows = index
+            else:
+                rows = np.asarray(index)
+                if rows.dtype == bool:
+                    rows = np.flatnonzero(rows)
+                rows = rows.astype(np.intp, copy=False)
+                range(len(self))[int(rows.min())] if rows.size else None  # noqa: B018 - IndexError as above
+                range(len(self))[int(rows.max())] if rows.size else None  # noqa: B018
+            columns, views, positions = self._root
+            return ProblemSet._from_columns(self.name, take_columns(self._columns, rows), self.options, self.meta,
+                                            (columns, views, positions[rows]))
         if isinstance(index, slice):
-            chosen = self.problems[index]
+            chosen = self._problems[index]
         else:
             idx = np.asarray(index)
             if idx.dtype == bool:
                 idx = np.flatnonzero(idx)
-            chosen = [self.problems[int(i)] for i in idx]
+            chosen = [self._problems[int(i)] for i in idx]
         return ProblemSet(self.name, chosen, self.options, self.meta)
+
+    def slice(self, start: int, stop: int) -> "ProblemSet":
+        """Instances ``start`` to ``stop - 1`` (``s[start:stop]``)."""
+        return self[int(start):int(stop)]
 
     def __repr__(self) -> str:
         return f"ProblemSet({self.name!r}, {len(self)} instances, options={self.options})"
 
     # --- stacked views ------------------------------------------------------------------------------
     def _stack(self, attr: str) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns[attr]
         if not self.problems:
             raise ProblemError(f"set {self.name!r} is empty; nothing to stack for {attr}")
         return _frozen(np.stack([getattr(p, attr) for p in self.problems]))
 
     @cached_property
     def mass(self) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns["mass"]
         return _frozen(np.array([p.mass for p in self.problems], dtype=float))
 
     @cached_property
@@ -524,19 +657,28 @@ class ProblemSet(Sequence[LoadProblem]):
 
     @cached_property
     def sweep(self) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns["sweep"]
         return _frozen(np.array([p.sweep for p in self.problems], dtype=float))
 
     @cached_property
     def t(self) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns["t"]
         return _frozen(np.array([p.t for p in self.problems], dtype=float))
+
+    def _labels(self, name: str) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns[name]
+        return np.array([getattr(p, name) for p in self.problems], dtype=str)
 
     @cached_property
     def names(self) -> np.ndarray:
-        return np.array([p.name for p in self.problems], dtype=str)
+        return self._labels("name")
 
     @cached_property
     def families(self) -> np.ndarray:
-        return np.array([p.family for p in self.problems], dtype=str)
+        return self._labels("family")
 
     @cached_property
     def L1(self) -> np.ndarray:
@@ -560,19 +702,37 @@ class ProblemSet(Sequence[LoadProblem]):
 
     @property
     def has_arms(self) -> bool:
+        if self._columns is not None:
+            return "arms" in self._columns and len(self) > 0
         return bool(self.problems) and all(p.arms is not None for p in self.problems)
 
     def arm_array(self, attr: str) -> np.ndarray:
         """A stacked ``Arms`` field (for example ``"J1"``, (n, 6, N1)); every instance must have arms of one shape."""
         if not self.has_arms:
             raise ProblemError(f"set {self.name!r}: not every instance has arms, so arms.{attr} cannot be stacked")
+        if self._columns is not None:
+            if attr not in self._columns["arms"]:
+                raise ProblemError(f"set {self.name!r}: arms.{attr} is not set")
+            return self._columns["arms"][attr]
         try:
             return _frozen(np.stack([getattr(p.arms, attr) for p in self.problems]))
         except ValueError:
             raise ProblemError(f"set {self.name!r}: arms.{attr} differs in shape between instances") from None
 
+    @property
+    def arm_dofs(self) -> list[tuple[int, int] | None]:
+        """Per instance the joint counts (N1, N2) of its arms, None where it has none."""
+        if self._columns is not None:
+            dofs = (self._columns["arms"]["J1"].shape[2], self._columns["arms"]["J2"].shape[2]) if self.has_arms else None
+            return [dofs] * len(self)
+        return [None if p.arms is None else p.arms.dofs for p in self.problems]
+
     def extra_array(self, key: str) -> np.ndarray:
         """The stacked ``extra[key]`` of every instance."""
+        if self._columns is not None:
+            if key not in self._columns["extra"]:
+                raise ProblemError(f"set {self.name!r}: extra[{key!r}] is missing on some instance")
+            return self._columns["extra"][key]
         try:
             return _frozen(np.stack([p.extra[key] for p in self.problems]))
         except KeyError:
@@ -580,6 +740,8 @@ class ProblemSet(Sequence[LoadProblem]):
 
     @property
     def has_contacts(self) -> bool:
+        if self._columns is not None:
+            return "contacts" in self._columns and bool(self._columns["contacts"]["contacts_present"].any())
         return any(p.contacts is not None for p in self.problems)
 
     @cached_property
@@ -587,31 +749,65 @@ class ProblemSet(Sequence[LoadProblem]):
         """The contacts stacked (``problems.contact``): ``present`` (n,) bool, ``frame`` (n, 2, 3, 3) (rows
         t1, t2, n of each arm's contact frame), ``mu`` (n, 2), ``half`` (n, 2, 2) (half_x, half_y), NaN where
         an instance has no contacts."""
-        n = len(self.problems)
-        out = {"present": np.array([p.contacts is not None for p in self.problems], dtype=bool),
-               "frame": np.full((n, 2, 3, 3), np.nan), "mu": np.full((n, 2), np.nan), "half": np.full((n, 2, 2), np.nan)}
-        for k, p in enumerate(self.problems):
-            if p.contacts is not None:
-                for i, c in enumerate(p.contacts):
-                    out["frame"][k, i] = c.frame
-                    out["mu"][k, i] = c.mu
-                    out["half"][k, i] = (c.half_x, c.half_y)
+        n = len(self)
+        if self._columns is not None and not self.has_contacts:
+            present, with_contacts = np.zeros(n, dtype=bool), ()
+        else:
+            present = np.array([p.contacts is not None for p in self], dtype=bool)
+            with_contacts = np.flatnonzero(present)
+        out = {"present": present, "frame": np.full((n, 2, 3, 3), np.nan), "mu": np.full((n, 2), np.nan),
+               "half": np.full((n, 2, 2), np.nan)}
+        for k in with_contacts:
+            for i, c in enumerate(self[int(k)].contacts):
+                out["frame"][k, i] = c.frame
+                out["mu"][k, i] = c.mu
+                out["half"][k, i] = (c.half_x, c.half_y)
         for a in out.values():
             a.setflags(write=False)
         return out
 
     @property
     def is_trajectory(self) -> bool:
-        return bool(self.problems) and bool(np.isfinite(self.t).all())
+        return len(self) > 0 and bool(np.isfinite(self.t).all())
 
     def trajectories(self) -> list[tuple[str, np.ndarray]]:
         """The trajectories in order: (name, indices of its instances in time order)."""
         order: dict[str, list[int]] = {}
-        for i, p in enumerate(self.problems):
-            order.setdefault(p.name, []).append(i)
+        for i, name in enumerate(self.names.tolist()):
+            order.setdefault(name, []).append(i)
         return [(name, np.asarray(idx)) for name, idx in order.items()]
 
     # --- npz io -------------------------------------------------------------------------------------
+    def to_columns(self) -> dict[str, Any]:
+        """The set as stacked fields, in the form ``from_arrays`` takes (``ProblemError`` where the instances
+        cannot be stacked: extra keys, arms or arm states on only some of them)."""
+        if self._columns is not None:
+            return self._columns
+        if not len(self):
+            raise ProblemError(f"set {self.name!r} is empty; nothing to stack")
+        cols: dict[str, Any] = {k: getattr(self, k) for k in _COLUMN_FLOATS}
+        cols.update({k: self._labels(k) for k in _LABELS})
+        keys = sorted(self.problems[0].extra)
+        if any(sorted(p.extra) != keys for p in self.problems):
+            raise ProblemError(f"set {self.name!r}: extra keys differ between instances; cannot save")
+        cols["extra"] = {key: self.extra_array(key) for key in keys}
+        with_arms = [p.arms is not None for p in self.problems]
+        if any(with_arms) and not all(with_arms):
+            raise ProblemError(f"set {self.name!r}: only some instances have arms; cannot save")
+        if all(with_arms):
+            arms = {name: self.arm_array(name) for name in _ARM_ARRAYS}
+            for name in _ARM_STATES:
+                present = [getattr(p.arms, name) is not None for p in self.problems]
+                if all(present):
+                    arms[name] = self.arm_array(name)
+                elif any(present):
+                    raise ProblemError(f"set {self.name!r}: arms.{name} is set on only some instances")
+            arms["scene"] = np.array([p.arms.scene for p in self.problems], dtype=str)
+            cols["arms"] = arms
+        if self.has_contacts:
+            cols["contacts"] = _contact_columns(self.problems)
+        return cols
+
     def save(self, path) -> Path:
         """Write the set to ``path`` (.npz, no pickle); ``ProblemSet.load`` restores it bit for bit."""
         path = Path(path)
@@ -624,31 +820,12 @@ class ProblemSet(Sequence[LoadProblem]):
             "count": np.array(n),
         }
         if n:
-            arrays["mass"] = self.mass
-            for name in ("inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t"):
-                arrays[name] = getattr(self, name)
-            for name in _LABELS:
-                arrays[f"label_{name}"] = np.array([getattr(p, name) for p in self.problems], dtype=str)
-            keys = sorted(self.problems[0].extra)
-            if any(sorted(p.extra) != keys for p in self.problems):
-                raise ProblemError(f"set {self.name!r}: extra keys differ between instances; cannot save")
-            for key in keys:
-                arrays[f"extra_{key}"] = self.extra_array(key)
-            with_arms = [p.arms is not None for p in self.problems]
-            if any(with_arms) and not all(with_arms):
-                raise ProblemError(f"set {self.name!r}: only some instances have arms; cannot save")
-            if all(with_arms):
-                for name in _ARM_ARRAYS:
-                    arrays[f"arms_{name}"] = self.arm_array(name)
-                for name in _ARM_STATES:
-                    present = [getattr(p.arms, name) is not None for p in self.problems]
-                    if all(present):
-                        arrays[f"arms_{name}"] = self.arm_array(name)
-                    elif any(present):
-                        raise ProblemError(f"set {self.name!r}: arms.{name} is set on only some instances")
-                arrays["arms_scene"] = np.array([p.arms.scene for p in self.problems], dtype=str)
-            if self.has_contacts:
-                arrays.update(_contact_columns(self.problems))
+            cols = self.to_columns()
+            arrays.update({k: cols[k] for k in _COLUMN_FLOATS})
+            arrays.update({f"label_{k}": cols[k] for k in _LABELS})
+            arrays.update({f"extra_{k}": v for k, v in cols["extra"].items()})
+            arrays.update({f"arms_{k}": v for k, v in cols.get("arms", {}).items()})
+            arrays.update(cols.get("contacts", {}))
         with open(path, "wb") as fh:
             np.savez(fh, **arrays)
         return path
@@ -705,40 +882,32 @@ class ProblemSet(Sequence[LoadProblem]):
         n = int(count)
         name = text("set_name")
         options, meta = json_entry("options_json"), json_entry("meta_json")
-        problems = []
-        if n:
-            per_instance = ["mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t",
-                            *(f"label_{k}" for k in _LABELS)]
-            cols = {k: entry(k) for k in per_instance}
-            extra_keys = [k[len("extra_"):] for k in data.files if k.startswith("extra_")]
-            cols.update({f"extra_{k}": data[f"extra_{k}"] for k in extra_keys})
-            has_arms = "arms_J1" in data.files
-            if has_arms:
-                cols.update({f"arms_{a}": entry(f"arms_{a}") for a in (*_ARM_ARRAYS, "scene")})
-                cols.update({f"arms_{a}": data[f"arms_{a}"] for a in _ARM_STATES if f"arms_{a}" in data.files})
-            if "contacts_present" in data.files:
-                cols.update({k: entry(k) for k in _CONTACT_ENTRIES})
-            for key, value in cols.items():
-                if value.ndim == 0 or value.shape[0] != n:
-                    rows = "no rows" if value.ndim == 0 else f"{value.shape[0]} rows"
-                    raise ProblemError(f"{where}: entry {key!r} has {rows} but count is {n}; the rule is one row per instance")
-            for i in range(n):
-                try:
-                    arms = None
-                    if has_arms:
-                        kw = {a: cols[f"arms_{a}"][i] for a in _ARM_ARRAYS}
-                        for a in _ARM_STATES:
-                            kw[a] = cols[f"arms_{a}"][i] if f"arms_{a}" in cols else None
-                        arms = Arms(scene=str(cols["arms_scene"][i]), **kw)
-                    problems.append(LoadProblem(
-                        mass=cols["mass"][i], inertia=cols["inertia"][i],
-                        **{k: cols[k][i] for k in (*_VECTOR_FIELDS, "lower", "upper", "weights")},
-                        arms=arms,
-                        **{k: str(cols[f"label_{k}"][i]) for k in _LABELS},
-                        sweep=cols["sweep"][i], t=cols["t"][i],
-                        extra={k: cols[f"extra_{k}"][i] for k in extra_keys},
-                        contacts=_contacts_at(cols, i),
-                    ))
-                except ProblemError as exc:
-                    raise ProblemError(f"{where}: instance {i}: {exc}") from None
-        return cls(name, problems, options, meta)
+        if not n:
+            return cls(name, [], options, meta)
+        per_instance = ["mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t",
+                        *(f"label_{k}" for k in _LABELS)]
+        cols = {k: entry(k) for k in per_instance}
+        extra_keys = [k[len("extra_"):] for k in data.files if k.startswith("extra_")]
+        cols.update({f"extra_{k}": data[f"extra_{k}"] for k in extra_keys})
+        has_arms = "arms_J1" in data.files
+        if has_arms:
+            cols.update({f"arms_{a}": entry(f"arms_{a}") for a in (*_ARM_ARRAYS, "scene")})
+            cols.update({f"arms_{a}": data[f"arms_{a}"] for a in _ARM_STATES if f"arms_{a}" in data.files})
+        if "contacts_present" in data.files:
+            cols.update({k: entry(k) for k in _CONTACT_ENTRIES})
+        for key, value in cols.items():
+            if value.ndim == 0 or value.shape[0] != n:
+                rows = "no rows" if value.ndim == 0 else f"{value.shape[0]} rows"
+                raise ProblemError(f"{where}: entry {key!r} has {rows} but count is {n}; the rule is one row per instance")
+        columns: dict[str, Any] = {k: cols[k] for k in per_instance[:-3]}
+        columns.update({k: cols[f"label_{k}"] for k in _LABELS})
+        columns["extra"] = {k: cols[f"extra_{k}"] for k in extra_keys}
+        if has_arms:
+            columns["arms"] = {a: cols[f"arms_{a}"] for a in (*_ARM_ARRAYS, *_ARM_STATES, "scene") if f"arms_{a}" in cols}
+        if "contacts_present" in cols:
+            columns["contacts"] = {k: cols[k] for k in _CONTACT_ENTRIES}
+        try:
+            return cls.from_arrays(name, columns, options, meta)
+        except ProblemError as exc:
+            raise ProblemError(f"{where}: {exc}") from None
+

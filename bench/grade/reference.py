@@ -294,7 +294,8 @@ def _store(out: dict, i: int, r: dict) -> None:
 
 def _arm_groups(pset: problems.ProblemSet, idx: np.ndarray):
     """The instances ``idx`` in groups of one arms shape: (positions, stacked arms fields or None)."""
-    dofs = [None if p.arms is None else p.arms.dofs for p in (pset[int(i)] for i in idx)]
+    every = pset.arm_dofs
+    dofs = [every[int(i)] for i in idx]
     for shape in dict.fromkeys(dofs):
         members = idx[[d == shape for d in dofs]]
         if shape is None:

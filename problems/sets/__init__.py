@@ -2,7 +2,9 @@
 
 ``NAME`` (registry key), ``DESCRIPTION`` (one line), ``OPTIONS`` (option -> default), ``DEFAULT``
 (part of the default run), ``build(**options) -> ProblemSet`` and ``count(**options) -> int`` (the number
-of instances ``build`` makes, computed without building them).
+of instances ``build`` makes, computed without building them); optionally ``build_slice(start, stop,
+**options) -> ProblemSet``, instances ``start`` to ``stop - 1`` of ``build(**options)`` bit for bit,
+without building the others (``get_slice`` cuts the whole set where a module has none).
 
 ``available_sets()`` lists them, ``get_set(name, **options)`` builds one after checking its options.
 """

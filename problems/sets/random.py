@@ -13,9 +13,11 @@ infeasible; the measured fractions are in the set's metadata (``fractions``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..instance import LoadProblem, ProblemError, ProblemSet
+from ..instance import ProblemError, ProblemSet
 from . import box_inertia, rng_for
 
 NAME = "random"
@@ -48,42 +50,67 @@ def count(size: int) -> int:
     return size
 
 
+def _draws(rng: np.random.Generator):
+    """One instance's random numbers, drawn in the set's fixed order (every instance consumes the stream
+    in this order, so instance k depends on the draws of instances 0 .. k-1 too)."""
+    mass = rng.uniform(1.0, 20.0)
+    dims = rng.uniform(0.1, 1.0, 3)
+    R = random_rotation(rng)
+    axis = int(rng.integers(3))
+    offsets = rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.3, 0.3, 2)
+    moving = rng.uniform() >= STATIC_FRACTION
+    motion = (rng.normal(0.0, 1.5, 3), rng.normal(0.0, 1.0, 3), rng.normal(0.0, 2.0, 3)) if moving else None
+    u = rng.uniform(*BOUND_RULE["force_factor"], 2)
+    v = rng.uniform(*BOUND_RULE["torque_factor"], 2)
+    return mass, dims, R, axis, offsets, motion, u, v
+
+
 def build(size: int) -> ProblemSet:
+    return build_slice(0, size, size)
+
+
+def build_slice(start: int, stop: int, size: int) -> ProblemSet:
+    """Instances ``start`` to ``stop - 1`` of ``build(size)``, bit for bit: the random numbers of the
+    instances before ``start`` are drawn (and dropped), nothing else of them is computed."""
     if size < 1:
         raise ProblemError(f"set 'random': option size={size!r} breaks the rule size >= 1")
     rng = rng_for(NAME, {"size": size})
-    problems = []
-    for k in range(size):
-        mass = rng.uniform(1.0, 20.0)
-        dims = rng.uniform(0.1, 1.0, 3)
-        R = random_rotation(rng)
-        axis = int(rng.integers(3))
-        others = [j for j in range(3) if j != axis]
+    for _ in range(start):
+        _draws(rng)
+    n = stop - start
+    cols = {"mass": np.empty(n), "inertia": np.empty((n, 3, 3)), "r1": np.empty((n, 3)), "r2": np.empty((n, 3)),
+            "accel": np.zeros((n, 3)), "omega": np.zeros((n, 3)), "alpha": np.zeros((n, 3)),
+            "upper": np.empty((n, 12))}
+    upper = cols["upper"]
+    moving_rows = np.zeros(n, dtype=bool)
+    for j in range(n):
+        mass, dims, R, axis, offsets, motion, u, v = _draws(rng)
+        others = [i for i in range(3) if i != axis]
         grasps = []
-        for side in (-1.0, 1.0):
+        for side, offset in zip((-1.0, 1.0), offsets):
             p = np.zeros(3)
             p[axis] = side * dims[axis] / 2
-            p[others] = rng.uniform(-0.3, 0.3, 2) * dims[others]
+            p[others] = offset * dims[others]
             grasps.append(R @ p)
-        moving = rng.uniform() >= STATIC_FRACTION
-        motion = {}
-        if moving:
-            motion = {"accel": rng.normal(0.0, 1.5, 3), "omega": rng.normal(0.0, 1.0, 3), "alpha": rng.normal(0.0, 2.0, 3)}
+        if motion is not None:
+            moving_rows[j] = True
+            cols["accel"][j], cols["omega"][j], cols["alpha"][j] = motion
         r1, r2 = -grasps[0], -grasps[1]
-        u = rng.uniform(*BOUND_RULE["force_factor"], 2)
-        v = rng.uniform(*BOUND_RULE["torque_factor"], 2)
-        bound = np.concatenate([
-            np.full(3, u[0] * mass * G), np.full(3, v[0] * mass * G * np.linalg.norm(r1)),
-            np.full(3, u[1] * mass * G), np.full(3, v[1] * mass * G * np.linalg.norm(r2)),
-        ])
-        problems.append(LoadProblem(
-            mass=mass, inertia=R @ box_inertia(mass, dims) @ R.T, r1=r1, r2=r2, **motion,
-            lower=-bound, upper=bound, set=NAME, name=f"random-{k:05d}", family="moving" if moving else "static",
-        ))
+        # |F_ij| <= u_i m g, |n_ij| <= v_i m g |r_i| (|r| = sqrt(r . r), as np.linalg.norm computes it)
+        bound = upper[j]
+        bound[0:3], bound[3:6] = u[0] * mass * G, v[0] * mass * G * math.sqrt(r1.dot(r1))
+        bound[6:9], bound[9:12] = u[1] * mass * G, v[1] * mass * G * math.sqrt(r2.dot(r2))
+        cols["mass"][j] = mass
+        cols["inertia"][j] = R @ box_inertia(mass, dims) @ R.T
+        cols["r1"][j], cols["r2"][j] = r1, r2
+    cols["lower"] = -upper
+    cols["set"] = np.full(n, NAME)
+    cols["name"] = np.array([f"random-{k:05d}" for k in range(start, stop)], dtype=str)
+    cols["family"] = np.where(moving_rows, "moving", "static")
     meta = {"construction": {"static_fraction": STATIC_FRACTION, **{k: list(v) for k, v in BOUND_RULE.items()},
                              "force_bound": "|F_ij| <= u_i m g", "torque_bound": "|n_ij| <= v_i m g |r_i|"}}
     if FRACTIONS is not None and size == OPTIONS["size"]:
         meta["fractions"] = dict(FRACTIONS)
     else:
         meta["fractions"] = "computed by bench.reference once the reference optimum exists"
-    return ProblemSet(NAME, problems, meta=meta)
+    return ProblemSet.from_arrays(NAME, cols, meta=meta)

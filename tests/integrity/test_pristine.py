@@ -19,7 +19,8 @@ TIMING = ["solve_us", "solve_us_p95", "prepare_us", "batch_ns"]
 
 # method, set, what its rows' messages must say
 ADVERSARIES = [
-    ("a-alter-dict", "random", ["altered its input", "gravity", "Y"]),  # accel is zero already when static
+    ("a-alter-dict", "random", ["altered its input", "gravity", "lower"]),  # accel is zero already when static;
+    # its Y = 0 is the true Y of the instance it made (no motion, no gravity), so only the inputs it zeroed are named
     ("a-alter-flags", "random", ["cannot set WRITEABLE flag"]),
     ("a-alter-memory", "random", ["altered its input", "gravity"]),
     ("a-alter-extra", "units", ["does not support item assignment"]),
