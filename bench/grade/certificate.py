@@ -401,19 +401,22 @@ def phase_one_rows(rows: Rows, L: np.ndarray, Y: np.ndarray) -> float:
     inf = highspy.kHighsInf
     A = np.vstack([np.hstack([rows.G[up], -s[up, None]]), np.hstack([-rows.G[lo], -s[lo, None]]),
                    np.hstack([L, np.zeros((6, 1))])])
-    n_ub = int(up.sum() + lo.sum())
+    n_ub, m = int(up.sum() + lo.sum()), A.shape[0]
     lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = 13, A.shape[0]
-    lp.col_cost_ = np.r_[np.zeros(12), 1.0]
-    lp.col_lower_ = np.r_[np.full(12, -inf), 0.0]
+    lp.num_col_, lp.num_row_ = 13, m
+    t_column = np.zeros(13)
+    t_column[12] = 1.0
+    lp.col_cost_ = t_column
+    lp.col_lower_ = np.where(t_column > 0, 0.0, -inf)
     lp.col_upper_ = np.full(13, inf)
-    lp.row_lower_ = np.r_[np.full(n_ub, -inf), Y]
-    lp.row_upper_ = np.r_[rows.upper[up], -rows.lower[lo], Y]
-    cols = np.flatnonzero(A.T)  # column-wise sparse form of A
+    lp.row_lower_ = np.concatenate([np.full(n_ub, -inf), Y])
+    lp.row_upper_ = np.concatenate([rows.upper[up], -rows.lower[lo], Y])
+    At = A.T.reshape(-1)
+    nonzero = np.flatnonzero(At)  # column-wise sparse form of A
     lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-    lp.a_matrix_.start_ = np.searchsorted(cols, np.arange(14) * A.shape[0]).astype(np.int32)
-    lp.a_matrix_.index_ = (cols % A.shape[0]).astype(np.int32)
-    lp.a_matrix_.value_ = A.T.reshape(-1)[cols]
+    lp.a_matrix_.start_ = np.searchsorted(nonzero, np.arange(0, 14 * m, m)).astype(np.int32)
+    lp.a_matrix_.index_ = (nonzero % m).astype(np.int32)
+    lp.a_matrix_.value_ = At[nonzero]
     h = _highs()
     h.passModel(lp)
     h.run()

@@ -85,12 +85,14 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
     size = np.maximum(np.abs(Y), np.einsum("nij,nj->ni", np.abs(L), absf))
     residual = np.maximum(r[:, :3].max(axis=1) / np.maximum(size[:, :3].max(axis=1), _TINY),
                           r[:, 3:].max(axis=1) / np.maximum(size[:, 3:].max(axis=1), _TINY))
-    g = np.einsum("nij,nj->ni", G, f)
-    with np.errstate(invalid="ignore"):  # inf - inf cannot occur (f finite); inf / unit is fine
-        up_slack = rows.upper - g
-        lo_slack = g - rows.lower
-    absG = np.abs(G)
-    row_size = np.maximum(np.einsum("nij,nj->ni", absG, absf), absG.max(axis=2) * absf.max(axis=1)[:, None])
+    if rows.n_joint == 0 and m == 12:  # G = I: G f is f and |G| |f| is |f|, exactly
+        g, row_size = f, np.maximum(absf, absf.max(axis=1)[:, None])
+    else:
+        g = np.einsum("nij,nj->ni", G, f)
+        absG = np.abs(G)
+        row_size = np.maximum(np.einsum("nij,nj->ni", absG, absf), absG.max(axis=2) * absf.max(axis=1)[:, None])
+    up_slack = rows.upper - g
+    lo_slack = g - rows.lower
     unit_up = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.upper), np.abs(rows.upper), 0.0)), _TINY)
     unit_lo = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.lower), np.abs(rows.lower), 0.0)), _TINY)
     excess = np.maximum(np.maximum(-up_slack / unit_up, -lo_slack / unit_lo), 0.0)
@@ -101,36 +103,34 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
     cand_up = up_slack <= CANDIDATE_TOL * unit_up
     cand_lo = lo_slack <= CANDIDATE_TOL * unit_lo
     count = cand_up.sum(axis=1) + cand_lo.sum(axis=1)
-    c_max = int(count.max(initial=0))
-    k = 6 + c_max
-    # candidates in the order of _kkt: upper-limit rows in row order, then lower-limit rows in row order
-    order = np.argsort(np.where(np.concatenate([cand_up, cand_lo], axis=1), np.arange(2 * m), 2 * m),
-                       axis=1, kind="stable")[:, :c_max]
-    real = np.arange(c_max)[None, :] < count[:, None]
-    row = order % m
-    sign = np.where(order < m, 1.0, -1.0) * real
-    cols = np.zeros((n, 12 + c_max, k))
-    cols[:, :12, :6] = L.transpose(0, 2, 1)
-    cols[:, :12, 6:] = (G[np.arange(n)[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
-    pad = ~real  # a padded column has a single 1 in its own extra row: its variable is exactly 0
-    cols[:, 12:, 6:] = np.eye(c_max)[None] * pad[:, None, :]
-    rhs = np.zeros((n, 12 + c_max))
-    rhs[:, :12] = -grad
-    q, rr = np.linalg.qr(cols)
-    diag = np.abs(np.diagonal(rr, axis1=1, axis2=2))
-    full_rank = diag.min(axis=1) > _RANK_TOL * np.maximum(diag.max(axis=1), _TINY)
-    rr = np.where(full_rank[:, None, None], rr, np.eye(k))
-    y = np.linalg.solve(rr, np.einsum("nij,ni->nj", q, rhs)[..., None])[..., 0]
-    mult = y[:, 6:]
-    positive = np.where(real, mult > 0, True).all(axis=1)
-    c12 = cols[:, :12]
-    terms = np.abs(grad) + np.einsum("nij,nj->ni", np.abs(c12), np.abs(y))
-    stationarity = np.abs(grad + np.einsum("nij,nj->ni", c12, y)).max(axis=1) / np.maximum(terms.max(axis=1), _TINY)
-    mu = np.zeros((n, m))
-    idx = np.arange(n)[:, None]
-    np.add.at(mu, (idx, row), np.where(real, mult, 0.0) * sign)
-    slack = np.where(mu > 0, up_slack, np.where(mu < 0, lo_slack, 0.0))
-    comp = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(np.einsum("ni,ni->n", f, grad), _TINY)
+    stationarity, comp = np.empty(n), np.empty(n)
+    full_rank, positive = np.empty(n, bool), np.empty(n, bool)
+    fw = np.einsum("ni,ni->n", f, grad)
+    # one least-squares solve per group of instances with the same number c of candidate rows
+    for c in np.unique(count):
+        members = np.flatnonzero(count == c)
+        # candidates in the order of _kkt: upper-limit rows in row order, then lower-limit rows in row order
+        order = np.argsort(np.where(np.concatenate([cand_up[members], cand_lo[members]], axis=1), np.arange(2 * m),
+                                    2 * m), axis=1, kind="stable")[:, :c]
+        row, sign = order % m, np.where(order < m, 1.0, -1.0)
+        cols = np.empty((len(members), 12, 6 + c))
+        cols[:, :, :6] = L[members].transpose(0, 2, 1)
+        cols[:, :, 6:] = (G[members[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
+        g_m = grad[members]
+        q, rr = np.linalg.qr(cols)
+        diag = np.abs(np.diagonal(rr, axis1=1, axis2=2))
+        rank_ok = diag.min(axis=1) > _RANK_TOL * np.maximum(diag.max(axis=1), _TINY)
+        rr = np.where(rank_ok[:, None, None], rr, np.eye(6 + c))
+        y = np.linalg.solve(rr, np.einsum("nij,ni->nj", q, -g_m)[..., None])[..., 0]
+        mult = y[:, 6:]
+        terms = np.abs(g_m) + np.einsum("nij,nj->ni", np.abs(cols), np.abs(y))
+        stationarity[members] = (np.abs(g_m + np.einsum("nij,nj->ni", cols, y)).max(axis=1)
+                                 / np.maximum(terms.max(axis=1), _TINY))
+        mu = np.zeros((len(members), m))
+        np.add.at(mu, (np.arange(len(members))[:, None], row), mult * sign)
+        slack = np.where(mu > 0, up_slack[members], np.where(mu < 0, lo_slack[members], 0.0))
+        comp[members] = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(fw[members], _TINY)
+        full_rank[members], positive[members] = rank_ok, (mult > 0).all(axis=1)
     sure = (finite & full_rank & positive & (primal <= SURE * PRIMAL_TOL)
             & (stationarity <= SURE * STATIONARITY_TOL) & (comp <= SURE * COMPLEMENTARITY_TOL))
     return {"primal": primal, "stationarity": stationarity, "complementarity": comp,
