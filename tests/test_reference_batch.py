@@ -73,3 +73,13 @@ def test_batched_kkt_agrees_with_the_per_instance_check(random_set, ref):
         np.testing.assert_array_equal(k["active_lower"][t], exact.active_lower)
         np.testing.assert_array_equal(k["active_upper"][t], exact.active_upper)
     assert k["sure"][1::3].mean() > 0.9 and not k["sure"][::3].any()
+
+
+def test_the_reference_of_a_piece_is_the_piece_of_the_reference(random_set, ref):
+    """A worker that builds its own piece and computes its share gets what the driver would have."""
+    piece = problems.get_slice("random", 1500, 1800)
+    mine = R.compute_reference(piece)
+    np.testing.assert_array_equal(mine.verdict, ref.verdict[1500:1800])
+    np.testing.assert_array_equal(mine.f, ref.f[1500:1800])
+    np.testing.assert_array_equal(mine.active_bounds, ref.active_bounds[1500:1800])
+    np.testing.assert_array_equal(mine.cost, ref.cost[1500:1800])
