@@ -109,6 +109,10 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
     # one least-squares solve per group of instances with the same number c of candidate rows
     for c in np.unique(count):
         members = np.flatnonzero(count == c)
+        if 6 + c > 12:  # more columns than the 12 rows: the multipliers cannot be unique
+            stationarity[members], comp[members] = np.nan, np.nan
+            full_rank[members], positive[members] = False, False
+            continue
         # candidates in the order of _kkt: upper-limit rows in row order, then lower-limit rows in row order
         order = np.argsort(np.where(np.concatenate([cand_up[members], cand_lo[members]], axis=1), np.arange(2 * m),
                                     2 * m), axis=1, kind="stable")[:, :c]
