@@ -83,3 +83,16 @@ def test_the_reference_of_a_piece_is_the_piece_of_the_reference(random_set, ref)
     np.testing.assert_array_equal(mine.f, ref.f[1500:1800])
     np.testing.assert_array_equal(mine.active_bounds, ref.active_bounds[1500:1800])
     np.testing.assert_array_equal(mine.cost, ref.cost[1500:1800])
+
+
+def test_more_rows_near_a_limit_than_free_directions_go_to_the_exact_check(random_set, ref):
+    """Seven components of f on a bound: 6 + 7 columns in 12 rows, the multipliers are not unique."""
+    i = int(np.flatnonzero(ref.optimal)[0])
+    p, f = random_set[i], ref.f[i]
+    lower = np.where(np.arange(12) < 7, f, -np.inf)
+    q = p.replace(lower=lower, upper=np.full(12, np.inf))
+    s = problems.ProblemSet("crowded", [q, p])
+    rows = B.stacked_rows(np.asarray(s.lower), np.asarray(s.upper))
+    k = B.kkt_batch(np.asarray(s.weights), np.asarray(s.L), np.asarray(s.Y), rows, np.vstack([f, f]))
+    assert not k["sure"][0] and k["sure"][1]
+    assert_same(R.compute_reference(s), per_instance(s))
