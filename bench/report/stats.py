@@ -15,23 +15,11 @@ from ldbench.bench.report.data import RunData
 from ldbench.bench.report.document import fmt, num
 
 RESIDUAL_LIMIT = 1e-6     # an answer with a larger relative residual misses L f = Y (DESIGN section 5)
-
-
 JUMP_FACTOR = 10.0        # breakdown: the answer changes by more than this factor from one sweep value to the next
-
-
 GAP_TIE = 1e-9            # accuracy profile: relative cost gaps below this count as ties (solver tolerance)
-
-
 RESIDUAL_FLOOR = 1e-17    # exact zeros drawn at this value on log axes
-
-
 MIN_PROFILE_INSTANCES = 10
-
-
 FORCE_COLS = [f"f{j}" for j in (0, 1, 2, 6, 7, 8)]
-
-
 TORQUE_COLS = [f"f{j}" for j in (3, 4, 5, 9, 10, 11)]
 
 
@@ -86,9 +74,19 @@ def instance_times(rows: pd.DataFrame, samples: pd.DataFrame | None = None) -> I
 
 
 def _failures(rows: pd.DataFrame) -> pd.DataFrame:
-    """(instances x methods) True where the answer is not honest (DESIGN section 5)."""
-    honest = rows.pivot_table(index="instance", columns="method_key", values="honest", aggfunc="first")
-    return ~honest.fillna(False).astype(bool)
+    """(instances x methods) True where the answer fails: it is not honest (DESIGN section 5), or it is
+    ``solved`` but breaks a limit of its instance (an answer outside the limits counts as a failure in every
+    speed ranking, whether or not the method claims to honour them)."""
+    good = rows["honest"].astype(bool) & (rows["within_limits"].astype(bool) | ~rows["status"].eq("solved"))
+    frame = rows.assign(_good=good).pivot_table(index="instance", columns="method_key", values="_good", aggfunc="first")
+    return ~frame.fillna(False).astype(bool)
+
+
+def limit_breaks(rows: pd.DataFrame) -> pd.Series:
+    """Per method configuration: the share of its rows whose answer is ``solved`` but outside a limit of
+    the instance (an honest ``infeasible`` verdict breaks nothing)."""
+    broke = rows["status"].eq("solved") & ~rows["within_limits"].astype(bool)
+    return broke.groupby(rows["method_key"]).mean()
 
 
 @dataclass
@@ -255,12 +253,16 @@ def sweep_curves(rows: pd.DataFrame, key: str) -> pd.DataFrame:
     solved = g["status"].eq("solved").to_numpy()
     g = g.assign(_force=np.where(solved, force, np.nan), _torque=np.where(solved, torque, np.nan),
                  _residual=np.where(solved, g["residual"], np.nan), _solved=solved,
+                 _squeeze=np.where(solved, np.abs(g["squeeze"]) if "squeeze" in g else np.nan, np.nan),
+                 _ns_force=np.where(solved, g["ns_force"] if "ns_force" in g else np.nan, np.nan),
                  _bad=np.where(~solved & ~g["honest"].astype(bool).to_numpy(), g["status"], ""))
     by = g.groupby("sweep", sort=False)
     frame = pd.DataFrame({
         "residual": by["_residual"].max(),
         "force": by["_force"].max(),
         "torque": by["_torque"].max(),
+        "squeeze": by["_squeeze"].max(),
+        "ns_force": by["_ns_force"].max(),
         "solved": by["_solved"].mean(),
         "within_limits": by["within_limits"].mean(),
         "ref_gap": by["ref_gap"].median(),
@@ -434,3 +436,54 @@ def closed_loop_summary(frame: pd.DataFrame) -> pd.DataFrame:
             "res_force": _max(g["res_force"]), "res_torque": _max(g["res_torque"]),
         })
     return pd.DataFrame(rows)
+
+
+# --- configurations with identical answers --------------------------------------------------------------
+
+IDENTICAL_TOL = 1e-9  # relative: answers that agree to this on every instance are one answer
+
+F_COLS = [f"f{j}" for j in range(12)]
+
+
+def identical_groups(rows: pd.DataFrame, tol: float = IDENTICAL_TOL) -> list[list[str]]:
+    """The method configurations of one set whose answers agree: the same status and the same honest and
+    within-limits verdicts on every instance, and f within ``tol`` x max(1, |f|) where solved. Groups of
+    two or more, each sorted, in the order of their first member."""
+    keys = sorted(rows["method_key"].unique())
+    if len(keys) < 2:
+        return []
+    by = {k: g.sort_values("instance") for k, g in rows.groupby("method_key")}
+    sig = {k: (tuple(g["instance"]), tuple(g["status"]), tuple(g["honest"].astype(bool)),
+               tuple(g["within_limits"].astype(bool))) for k, g in by.items()}
+    f = {k: np.nan_to_num(g[F_COLS].to_numpy(dtype=float), nan=0.0) for k, g in by.items()}
+    groups: list[list[str]] = []
+    for k in keys:
+        for group in groups:
+            first = group[0]
+            if sig[first] == sig[k]:
+                scale = max(1.0, float(np.abs(f[first]).max(initial=0.0)))
+                if float(np.abs(f[first] - f[k]).max(initial=0.0)) <= tol * scale:
+                    group.append(k)
+                    break
+        else:
+            groups.append([k])
+    return [g for g in groups if len(g) > 1]
+
+
+FAMILY_LABELS = {"qp-": "QP stacks", "s-inverse": "S-inverse", "pinv": "pseudo-inverse"}
+
+
+def group_label(keys: list[str]) -> str:
+    """A name for a group of identical configurations: their common family, else "identical answers"."""
+    for prefix, label in FAMILY_LABELS.items():
+        if all(k.startswith(prefix) for k in keys):
+            return f"{label}: {len(keys)} configurations, identical answers"
+    return f"{len(keys)} configurations, identical answers"
+
+
+def group_line_label(keys: list[str]) -> str:
+    """A group's short name for a figure legend (the caption lists the members)."""
+    for prefix, label in FAMILY_LABELS.items():
+        if all(k.startswith(prefix) for k in keys):
+            return f"{label} ({len(keys)}, identical)"
+    return f"{keys[0]} and {len(keys) - 1} identical"
