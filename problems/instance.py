@@ -10,6 +10,7 @@ instances to untrusted methods) still compares fingerprints: Python cannot stop 
 
 from __future__ import annotations
 
+import copyreg
 import json
 import math
 from dataclasses import dataclass, field, fields
@@ -455,21 +456,61 @@ def _contacts_at(cols: Mapping[str, np.ndarray], k: int) -> tuple[Contact, Conta
     return out[0], out[1]
 
 
+_FIELD_NAMES = tuple(f.name for f in fields(LoadProblem))
+_COLUMN_FLOATS = ("mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t")
+_COLUMN_SHAPES = {"mass": (), "inertia": (3, 3), **{k: (3,) for k in _VECTOR_FIELDS}, "lower": (12,),
+                  "upper": (12,), "weights": (12,), "sweep": (), "t": ()}
+
+
+def _column_defaults(n: int) -> dict[str, np.ndarray]:
+    """What ``LoadProblem`` puts in a field left out (None), for n instances."""
+    return {"accel": np.zeros((n, 3)), "omega": np.zeros((n, 3)), "alpha": np.zeros((n, 3)),
+            "gravity": np.broadcast_to(np.asarray(rigid_body.STANDARD_GRAVITY, dtype=float), (n, 3)),
+            "lower": np.full((n, 12), -np.inf), "upper": np.full((n, 12), np.inf), "weights": np.ones((n, 12)),
+            "sweep": np.full(n, np.nan), "t": np.full(n, np.nan)}
+
+
+def _frozen_column(a: np.ndarray) -> np.ndarray:
+    """``a`` over an immutable buffer (as ``_frozen``, for any dtype: labels are str columns)."""
+    a = np.ascontiguousarray(a)
+    return np.frombuffer(a.tobytes(), dtype=a.dtype).reshape(a.shape)
+
+
+def _restore_set(name: str, options: dict, meta: dict, packed: tuple) -> "ProblemSet":
+    columns = {}
+    for key, dtype, shape, buf in packed:
+        target = columns
+        for part in key[:-1]:
+            target = target.setdefault(part, {})
+        target[key[-1]] = np.frombuffer(buf, dtype=dtype).reshape(shape)  # read-only over the pickle's bytes
+    return ProblemSet._from_columns(name, columns, options, meta)
+
+
 class ProblemSet(Sequence[LoadProblem]):
     """An ordered, named collection of ``LoadProblem`` with stacked (struct-of-arrays) views.
 
     ``options`` are the options the set was built with; ``meta`` is free JSON-compatible metadata
     (description, construction rule, measured fractions). Trajectory sets keep instances in time order,
     grouped by ``name``.
+
+    A set is made from instances (``ProblemSet(name, problems)``) or from stacked arrays
+    (``ProblemSet.from_arrays``), validated at once with the rules of ``LoadProblem``. A set made from
+    arrays keeps only the arrays: ``s[i]`` makes instance i on first use as a light view on them (its
+    fields are views of the stacked rows, nothing is validated again) and keeps it, so that ``s[i] is
+    s[i]``; slices, pickles and ``save`` work on the arrays and build no instance.
     """
 
     def __init__(self, name: str, problems: Sequence[LoadProblem], options: Mapping[str, Any] | None = None,
                  meta: Mapping[str, Any] | None = None) -> None:
         self.name = str(name)
-        self.problems: tuple[LoadProblem, ...] = tuple(problems)
-        for i, p in enumerate(self.problems):
+        self._problems: tuple[LoadProblem, ...] | None = tuple(problems)
+        self._columns: dict | None = None
+        for i, p in enumerate(self._problems):
             if not isinstance(p, LoadProblem):
                 raise ProblemError(f"problems[{i}]: {type(p).__name__} is not a LoadProblem")
+        self._set_labels(options, meta)
+
+    def _set_labels(self, options, meta) -> None:
         self.options = dict(options or {})
         self.meta = dict(meta or {})
         try:
@@ -477,35 +518,121 @@ class ProblemSet(Sequence[LoadProblem]):
         except (TypeError, ValueError) as exc:
             raise ProblemError(f"options/meta of set {self.name!r} are not JSON-compatible ({exc})") from None
 
+    @classmethod
+    def from_arrays(cls, name: str, columns: Mapping[str, Any], options: Mapping[str, Any] | None = None,
+                    meta: Mapping[str, Any] | None = None) -> "ProblemSet":
+        """A set from stacked fields, one row per instance: ``mass`` (n,), ``inertia`` (n, 3, 3), ``r1``,
+        ``r2`` and optionally ``accel``, ``omega``, ``alpha``, ``gravity`` (n, 3), ``lower``, ``upper``,
+        ``weights`` (n, 12), ``sweep``, ``t`` (n,), the labels ``set``, ``name``, ``family`` (n,) str,
+        ``extra`` (a mapping of names to (n, ...) arrays), ``arms`` (a mapping of the ``Arms`` fields,
+        stacked: ``J1`` (n, 6, N1), ..., ``scene`` (n,) str) and ``contacts`` (the columns ``save`` writes:
+        ``contacts_present``, ``contacts_normal``, ``contacts_mu``, ``contacts_half``, ``contacts_axis``).
+        Every rule of ``LoadProblem`` is checked on all rows at once; the first instance that breaks one
+        raises the ``ProblemError`` it raises alone, prefixed with ``instance i: ``."""
+        return cls._from_columns(name, validate_columns(columns), options, meta)
+
+    @classmethod
+    def _from_columns(cls, name: str, columns: dict, options, meta, root=None) -> "ProblemSet":
+        """A set over validated ``columns``; ``root`` = (columns, views, positions) of the set it was taken
+        from, whose instances it shares (``s[[1, 3]][0] is s[1]``)."""
+        self = object.__new__(cls)
+        self.name = str(name)
+        self._problems = None
+        columns.setdefault("extra", {})  # an empty mapping leaves no trace in a pickle
+        self._columns = columns
+        n = len(columns["mass"])
+        self._root = root if root is not None else (columns, [None] * n, np.arange(n))
+        self._set_labels(options, meta)
+        return self
+
+    @property
+    def problems(self) -> tuple[LoadProblem, ...]:
+        """Every instance (made now from the arrays if the set was made from arrays)."""
+        if self._problems is None:
+            self._problems = tuple(self[i] for i in range(len(self)))
+        return self._problems
+
+    @property
+    def columns(self) -> Mapping[str, Any] | None:
+        """The stacked fields of a set made from arrays (``from_arrays``), None for a set made from instances."""
+        return None if self._columns is None else MappingProxyType(self._columns)
+
+    def __reduce__(self):
+        if self._columns is None:
+            return copyreg.__newobj__, (type(self),), self.__dict__
+        packed = []
+
+        def walk(prefix, mapping):
+            for key, value in mapping.items():
+                if isinstance(value, Mapping):
+                    walk((*prefix, key), value)
+                else:
+                    a = np.ascontiguousarray(value)
+                    packed.append(((*prefix, key), a.dtype.str, a.shape, a.tobytes()))
+
+        walk((), self._columns)
+        return _restore_set, (self.name, self.options, self.meta, tuple(packed))
+
     def __len__(self) -> int:
-        return len(self.problems)
+        return len(self._problems) if self._problems is not None else len(self._columns["mass"])
 
     def __iter__(self) -> Iterator[LoadProblem]:
-        return iter(self.problems)
+        if self._problems is not None:
+            return iter(self._problems)
+        return (self[i] for i in range(len(self)))
 
     def __getitem__(self, index):
         if isinstance(index, (int, np.integer)):
-            return self.problems[index]
+            if self._problems is not None:
+                return self._problems[index]
+            i = range(len(self))[index]  # IndexError and negative indices as for a tuple
+            columns, views, positions = self._root
+            k = int(positions[i])
+            view = views[k]
+            if view is None:
+                view = views[k] = instance_view(columns, k)
+            return view
+        if self._columns is not None:
+            if isinstance(index, slice):
+                rows = index
+            else:
+                rows = np.asarray(index)
+                if rows.dtype == bool:
+                    rows = np.flatnonzero(rows)
+                rows = rows.astype(np.intp, copy=False)
+                range(len(self))[int(rows.min())] if rows.size else None  # noqa: B018 - IndexError as above
+                range(len(self))[int(rows.max())] if rows.size else None  # noqa: B018
+            columns, views, positions = self._root
+            return ProblemSet._from_columns(self.name, take_columns(self._columns, rows), self.options, self.meta,
+                                            (columns, views, positions[rows]))
         if isinstance(index, slice):
-            chosen = self.problems[index]
+            chosen = self._problems[index]
         else:
             idx = np.asarray(index)
             if idx.dtype == bool:
                 idx = np.flatnonzero(idx)
-            chosen = [self.problems[int(i)] for i in idx]
+            chosen = [self._problems[int(i)] for i in idx]
         return ProblemSet(self.name, chosen, self.options, self.meta)
+
+    def slice(self, start: int, stop: int) -> "ProblemSet":
+        """Instances ``start`` to ``stop - 1`` (``s[start:stop]``)."""
+        return self[int(start):int(stop)]
 
     def __repr__(self) -> str:
         return f"ProblemSet({self.name!r}, {len(self)} instances, options={self.options})"
 
     # --- stacked views ------------------------------------------------------------------------------
     def _stack(self, attr: str) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns[attr]
         if not self.problems:
             raise ProblemError(f"set {self.name!r} is empty; nothing to stack for {attr}")
         return _frozen(np.stack([getattr(p, attr) for p in self.problems]))
 
     @cached_property
     def mass(self) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns["mass"]
         return _frozen(np.array([p.mass for p in self.problems], dtype=float))
 
     @cached_property
@@ -524,19 +651,28 @@ class ProblemSet(Sequence[LoadProblem]):
 
     @cached_property
     def sweep(self) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns["sweep"]
         return _frozen(np.array([p.sweep for p in self.problems], dtype=float))
 
     @cached_property
     def t(self) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns["t"]
         return _frozen(np.array([p.t for p in self.problems], dtype=float))
+
+    def _labels(self, name: str) -> np.ndarray:
+        if self._columns is not None:
+            return self._columns[name]
+        return np.array([getattr(p, name) for p in self.problems], dtype=str)
 
     @cached_property
     def names(self) -> np.ndarray:
-        return np.array([p.name for p in self.problems], dtype=str)
+        return self._labels("name")
 
     @cached_property
     def families(self) -> np.ndarray:
-        return np.array([p.family for p in self.problems], dtype=str)
+        return self._labels("family")
 
     @cached_property
     def L1(self) -> np.ndarray:
@@ -560,19 +696,37 @@ class ProblemSet(Sequence[LoadProblem]):
 
     @property
     def has_arms(self) -> bool:
+        if self._columns is not None:
+            return "arms" in self._columns and len(self) > 0
         return bool(self.problems) and all(p.arms is not None for p in self.problems)
 
     def arm_array(self, attr: str) -> np.ndarray:
         """A stacked ``Arms`` field (for example ``"J1"``, (n, 6, N1)); every instance must have arms of one shape."""
         if not self.has_arms:
             raise ProblemError(f"set {self.name!r}: not every instance has arms, so arms.{attr} cannot be stacked")
+        if self._columns is not None:
+            if attr not in self._columns["arms"]:
+                raise ProblemError(f"set {self.name!r}: arms.{attr} is not set")
+            return self._columns["arms"][attr]
         try:
             return _frozen(np.stack([getattr(p.arms, attr) for p in self.problems]))
         except ValueError:
             raise ProblemError(f"set {self.name!r}: arms.{attr} differs in shape between instances") from None
 
+    @property
+    def arm_dofs(self) -> list[tuple[int, int] | None]:
+        """Per instance the joint counts (N1, N2) of its arms, None where it has none."""
+        if self._columns is not None:
+            dofs = (self._columns["arms"]["J1"].shape[2], self._columns["arms"]["J2"].shape[2]) if self.has_arms else None
+            return [dofs] * len(self)
+        return [None if p.arms is None else p.arms.dofs for p in self.problems]
+
     def extra_array(self, key: str) -> np.ndarray:
         """The stacked ``extra[key]`` of every instance."""
+        if self._columns is not None:
+            if key not in self._columns["extra"]:
+                raise ProblemError(f"set {self.name!r}: extra[{key!r}] is missing on some instance")
+            return self._columns["extra"][key]
         try:
             return _frozen(np.stack([p.extra[key] for p in self.problems]))
         except KeyError:
@@ -580,6 +734,8 @@ class ProblemSet(Sequence[LoadProblem]):
 
     @property
     def has_contacts(self) -> bool:
+        if self._columns is not None:
+            return "contacts" in self._columns and bool(self._columns["contacts"]["contacts_present"].any())
         return any(p.contacts is not None for p in self.problems)
 
     @cached_property
@@ -587,31 +743,65 @@ class ProblemSet(Sequence[LoadProblem]):
         """The contacts stacked (``problems.contact``): ``present`` (n,) bool, ``frame`` (n, 2, 3, 3) (rows
         t1, t2, n of each arm's contact frame), ``mu`` (n, 2), ``half`` (n, 2, 2) (half_x, half_y), NaN where
         an instance has no contacts."""
-        n = len(self.problems)
-        out = {"present": np.array([p.contacts is not None for p in self.problems], dtype=bool),
-               "frame": np.full((n, 2, 3, 3), np.nan), "mu": np.full((n, 2), np.nan), "half": np.full((n, 2, 2), np.nan)}
-        for k, p in enumerate(self.problems):
-            if p.contacts is not None:
-                for i, c in enumerate(p.contacts):
-                    out["frame"][k, i] = c.frame
-                    out["mu"][k, i] = c.mu
-                    out["half"][k, i] = (c.half_x, c.half_y)
+        n = len(self)
+        if self._columns is not None and not self.has_contacts:
+            present, with_contacts = np.zeros(n, dtype=bool), ()
+        else:
+            present = np.array([p.contacts is not None for p in self], dtype=bool)
+            with_contacts = np.flatnonzero(present)
+        out = {"present": present, "frame": np.full((n, 2, 3, 3), np.nan), "mu": np.full((n, 2), np.nan),
+               "half": np.full((n, 2, 2), np.nan)}
+        for k in with_contacts:
+            for i, c in enumerate(self[int(k)].contacts):
+                out["frame"][k, i] = c.frame
+                out["mu"][k, i] = c.mu
+                out["half"][k, i] = (c.half_x, c.half_y)
         for a in out.values():
             a.setflags(write=False)
         return out
 
     @property
     def is_trajectory(self) -> bool:
-        return bool(self.problems) and bool(np.isfinite(self.t).all())
+        return len(self) > 0 and bool(np.isfinite(self.t).all())
 
     def trajectories(self) -> list[tuple[str, np.ndarray]]:
         """The trajectories in order: (name, indices of its instances in time order)."""
         order: dict[str, list[int]] = {}
-        for i, p in enumerate(self.problems):
-            order.setdefault(p.name, []).append(i)
+        for i, name in enumerate(self.names.tolist()):
+            order.setdefault(name, []).append(i)
         return [(name, np.asarray(idx)) for name, idx in order.items()]
 
     # --- npz io -------------------------------------------------------------------------------------
+    def to_columns(self) -> dict[str, Any]:
+        """The set as stacked fields, in the form ``from_arrays`` takes (``ProblemError`` where the instances
+        cannot be stacked: extra keys, arms or arm states on only some of them)."""
+        if self._columns is not None:
+            return self._columns
+        if not len(self):
+            raise ProblemError(f"set {self.name!r} is empty; nothing to stack")
+        cols: dict[str, Any] = {k: getattr(self, k) for k in _COLUMN_FLOATS}
+        cols.update({k: self._labels(k) for k in _LABELS})
+        keys = sorted(self.problems[0].extra)
+        if any(sorted(p.extra) != keys for p in self.problems):
+            raise ProblemError(f"set {self.name!r}: extra keys differ between instances; cannot save")
+        cols["extra"] = {key: self.extra_array(key) for key in keys}
+        with_arms = [p.arms is not None for p in self.problems]
+        if any(with_arms) and not all(with_arms):
+            raise ProblemError(f"set {self.name!r}: only some instances have arms; cannot save")
+        if all(with_arms):
+            arms = {name: self.arm_array(name) for name in _ARM_ARRAYS}
+            for name in _ARM_STATES:
+                present = [getattr(p.arms, name) is not None for p in self.problems]
+                if all(present):
+                    arms[name] = self.arm_array(name)
+                elif any(present):
+                    raise ProblemError(f"set {self.name!r}: arms.{name} is set on only some instances")
+            arms["scene"] = np.array([p.arms.scene for p in self.problems], dtype=str)
+            cols["arms"] = arms
+        if self.has_contacts:
+            cols["contacts"] = _contact_columns(self.problems)
+        return cols
+
     def save(self, path) -> Path:
         """Write the set to ``path`` (.npz, no pickle); ``ProblemSet.load`` restores it bit for bit."""
         path = Path(path)
@@ -624,31 +814,12 @@ class ProblemSet(Sequence[LoadProblem]):
             "count": np.array(n),
         }
         if n:
-            arrays["mass"] = self.mass
-            for name in ("inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t"):
-                arrays[name] = getattr(self, name)
-            for name in _LABELS:
-                arrays[f"label_{name}"] = np.array([getattr(p, name) for p in self.problems], dtype=str)
-            keys = sorted(self.problems[0].extra)
-            if any(sorted(p.extra) != keys for p in self.problems):
-                raise ProblemError(f"set {self.name!r}: extra keys differ between instances; cannot save")
-            for key in keys:
-                arrays[f"extra_{key}"] = self.extra_array(key)
-            with_arms = [p.arms is not None for p in self.problems]
-            if any(with_arms) and not all(with_arms):
-                raise ProblemError(f"set {self.name!r}: only some instances have arms; cannot save")
-            if all(with_arms):
-                for name in _ARM_ARRAYS:
-                    arrays[f"arms_{name}"] = self.arm_array(name)
-                for name in _ARM_STATES:
-                    present = [getattr(p.arms, name) is not None for p in self.problems]
-                    if all(present):
-                        arrays[f"arms_{name}"] = self.arm_array(name)
-                    elif any(present):
-                        raise ProblemError(f"set {self.name!r}: arms.{name} is set on only some instances")
-                arrays["arms_scene"] = np.array([p.arms.scene for p in self.problems], dtype=str)
-            if self.has_contacts:
-                arrays.update(_contact_columns(self.problems))
+            cols = self.to_columns()
+            arrays.update({k: cols[k] for k in _COLUMN_FLOATS})
+            arrays.update({f"label_{k}": cols[k] for k in _LABELS})
+            arrays.update({f"extra_{k}": v for k, v in cols["extra"].items()})
+            arrays.update({f"arms_{k}": v for k, v in cols.get("arms", {}).items()})
+            arrays.update(cols.get("contacts", {}))
         with open(path, "wb") as fh:
             np.savez(fh, **arrays)
         return path
@@ -705,40 +876,254 @@ class ProblemSet(Sequence[LoadProblem]):
         n = int(count)
         name = text("set_name")
         options, meta = json_entry("options_json"), json_entry("meta_json")
-        problems = []
-        if n:
-            per_instance = ["mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t",
-                            *(f"label_{k}" for k in _LABELS)]
-            cols = {k: entry(k) for k in per_instance}
-            extra_keys = [k[len("extra_"):] for k in data.files if k.startswith("extra_")]
-            cols.update({f"extra_{k}": data[f"extra_{k}"] for k in extra_keys})
-            has_arms = "arms_J1" in data.files
-            if has_arms:
-                cols.update({f"arms_{a}": entry(f"arms_{a}") for a in (*_ARM_ARRAYS, "scene")})
-                cols.update({f"arms_{a}": data[f"arms_{a}"] for a in _ARM_STATES if f"arms_{a}" in data.files})
-            if "contacts_present" in data.files:
-                cols.update({k: entry(k) for k in _CONTACT_ENTRIES})
-            for key, value in cols.items():
-                if value.ndim == 0 or value.shape[0] != n:
-                    rows = "no rows" if value.ndim == 0 else f"{value.shape[0]} rows"
-                    raise ProblemError(f"{where}: entry {key!r} has {rows} but count is {n}; the rule is one row per instance")
-            for i in range(n):
-                try:
-                    arms = None
-                    if has_arms:
-                        kw = {a: cols[f"arms_{a}"][i] for a in _ARM_ARRAYS}
-                        for a in _ARM_STATES:
-                            kw[a] = cols[f"arms_{a}"][i] if f"arms_{a}" in cols else None
-                        arms = Arms(scene=str(cols["arms_scene"][i]), **kw)
-                    problems.append(LoadProblem(
-                        mass=cols["mass"][i], inertia=cols["inertia"][i],
-                        **{k: cols[k][i] for k in (*_VECTOR_FIELDS, "lower", "upper", "weights")},
-                        arms=arms,
-                        **{k: str(cols[f"label_{k}"][i]) for k in _LABELS},
-                        sweep=cols["sweep"][i], t=cols["t"][i],
-                        extra={k: cols[f"extra_{k}"][i] for k in extra_keys},
-                        contacts=_contacts_at(cols, i),
-                    ))
-                except ProblemError as exc:
-                    raise ProblemError(f"{where}: instance {i}: {exc}") from None
-        return cls(name, problems, options, meta)
+        if not n:
+            return cls(name, [], options, meta)
+        per_instance = ["mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t",
+                        *(f"label_{k}" for k in _LABELS)]
+        cols = {k: entry(k) for k in per_instance}
+        extra_keys = [k[len("extra_"):] for k in data.files if k.startswith("extra_")]
+        cols.update({f"extra_{k}": data[f"extra_{k}"] for k in extra_keys})
+        has_arms = "arms_J1" in data.files
+        if has_arms:
+            cols.update({f"arms_{a}": entry(f"arms_{a}") for a in (*_ARM_ARRAYS, "scene")})
+            cols.update({f"arms_{a}": data[f"arms_{a}"] for a in _ARM_STATES if f"arms_{a}" in data.files})
+        if "contacts_present" in data.files:
+            cols.update({k: entry(k) for k in _CONTACT_ENTRIES})
+        for key, value in cols.items():
+            if value.ndim == 0 or value.shape[0] != n:
+                rows = "no rows" if value.ndim == 0 else f"{value.shape[0]} rows"
+                raise ProblemError(f"{where}: entry {key!r} has {rows} but count is {n}; the rule is one row per instance")
+        columns: dict[str, Any] = {k: cols[k] for k in per_instance[:-3]}
+        columns.update({k: cols[f"label_{k}"] for k in _LABELS})
+        columns["extra"] = {k: cols[f"extra_{k}"] for k in extra_keys}
+        if has_arms:
+            columns["arms"] = {a: cols[f"arms_{a}"] for a in (*_ARM_ARRAYS, *_ARM_STATES, "scene") if f"arms_{a}" in cols}
+        if "contacts_present" in cols:
+            columns["contacts"] = {k: cols[k] for k in _CONTACT_ENTRIES}
+        try:
+            return cls.from_arrays(name, columns, options, meta)
+        except ProblemError as exc:
+            raise ProblemError(f"{where}: {exc}") from None
+
+
+# ----------------------------------------------------------------------------------------------------
+# Sets as stacked arrays
+#
+# Sets as stacked arrays (``ProblemSet.from_arrays``): validation of all rows at once, instances made on
+# demand as light views on the rows, and row selection.
+#
+# ``validate_columns`` applies the rules of ``LoadProblem`` (DESIGN section 3) to every row at once. The
+# array tests are a little wider than the rules (a symmetry or triangle-inequality excess of half the
+# tolerance already counts), so that no row that breaks a rule can pass them through rounding; the first
+# row they single out is then built as a ``LoadProblem``, whose own validation decides and gives the
+# message, prefixed with ``instance i: ``. A row the tests single out wrongly is built, found valid and
+# passed over, so the set accepts exactly the rows ``LoadProblem`` accepts.
+
+_ARM_FIELD_NAMES = (*_ARM_ARRAYS, *_ARM_STATES, "scene")
+_OVERFLOW_SCALE = 1e100  # as LoadProblem: below it, Y (eq. 4) cannot overflow
+
+
+def _float_column(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    a = _real(name, value).astype(float, copy=False)
+    if a.ndim != 1 + len(shape) or a.shape[1:] != shape:
+        raise ProblemError(f"{name}: rows of shape {a.shape[1:]} are wrong; the rule is shape {shape} "
+                           f"(one row per instance)")
+    return a
+
+
+def _rows_shape_check(name: str, a: np.ndarray, n: int) -> None:
+    if a.ndim == 0 or a.shape[0] != n:
+        have = "no rows" if a.ndim == 0 else f"{a.shape[0]} rows"
+        raise ProblemError(f"{name}: {have}; the rule is one row per instance ({n}, from mass)")
+
+
+def _any_row(mask: np.ndarray) -> np.ndarray:
+    return mask.reshape(mask.shape[0], -1).any(axis=1)
+
+
+def validate_columns(columns: Mapping[str, Any]) -> dict[str, Any]:
+    """The columns checked (see the comment that opens this section) and stored over immutable buffers, defaults filled in."""
+    if "mass" not in columns:
+        raise ProblemError("mass: missing; the rule is one mass per instance (an array of shape (n,))")
+    known = {*_COLUMN_SHAPES, *_LABELS, "extra", "arms", "contacts"}
+    unknown = sorted(set(columns) - known)
+    if unknown:
+        raise ProblemError(f"{unknown[0]}: not a field; the fields are {', '.join(sorted(known))}")
+    mass = _float_column("mass", columns["mass"], ())
+    n = mass.shape[0]
+    defaults = _column_defaults(n)
+    raw: dict[str, Any] = {}
+    for name in _COLUMN_FLOATS:
+        value = columns.get(name)
+        if value is None:
+            if name in ("r1", "r2", "inertia"):
+                raise ProblemError(f"{name}: missing; the rule is one row per instance")
+            value = defaults[name]
+        a = _float_column(name, value, _COLUMN_SHAPES[name])
+        _rows_shape_check(name, a, n)
+        raw[name] = a
+    for name in _LABELS:
+        value = columns.get(name)
+        a = np.full(n, "", dtype=str) if value is None else np.asarray(value)
+        _rows_shape_check(name, a, n)
+        raw[name] = a
+    extra = {}
+    for key, value in dict(columns.get("extra") or {}).items():
+        if not isinstance(key, str) or not key.isidentifier():
+            raise ProblemError(f"extra: key {key!r} breaks the rule: keys are identifiers")
+        a = _real(f"extra[{key!r}]", value).astype(float, copy=False)
+        _rows_shape_check(f"extra[{key!r}]", a, n)
+        extra[key] = a
+    raw["extra"] = extra
+    arms = columns.get("arms")
+    if arms is not None:
+        raw["arms"] = _arm_columns(arms, n)
+    contacts = columns.get("contacts")
+    if contacts is not None:
+        raw["contacts"] = {k: np.asarray(contacts[k]) for k in _CONTACT_ENTRIES}
+        for k, a in raw["contacts"].items():
+            _rows_shape_check(k, a, n)
+
+    suspect = _suspects(raw, n) if n else np.zeros(0, dtype=bool)
+    for i in np.flatnonzero(suspect):
+        try:
+            _instance(raw, int(i), validated=False)
+        except ProblemError as exc:
+            raise ProblemError(f"instance {int(i)}: {exc}") from None
+    if "contacts" in raw:  # the contacts' own rules (problems.contact), row by row: contact sets are small
+        for i in np.flatnonzero(raw["contacts"]["contacts_present"]):
+            try:
+                _contacts_at(raw["contacts"], int(i))
+            except ProblemError as exc:
+                raise ProblemError(f"instance {int(i)}: {exc}") from None
+    return _freeze(raw)
+
+
+def _arm_columns(arms: Mapping[str, Any], n: int) -> dict[str, np.ndarray]:
+    unknown = sorted(set(arms) - set(_ARM_FIELD_NAMES))
+    if unknown:
+        raise ProblemError(f"arms.{unknown[0]}: not a field of Arms; the fields are {', '.join(_ARM_FIELD_NAMES)}")
+    out = {}
+    dims = []
+    for i in (1, 2):
+        if f"J{i}" not in arms:
+            raise ProblemError(f"arms.J{i}: missing; the rule is shape (n, 6, N{i}) with N{i} >= 1")
+        J = _real(f"arms.J{i}", arms[f"J{i}"]).astype(float, copy=False)
+        if J.ndim != 3 or J.shape[1] != 6 or J.shape[2] < 1:
+            raise ProblemError(f"arms.J{i}: rows of shape {J.shape[1:]} are wrong; the rule is shape (6, N{i}) "
+                               f"with N{i} >= 1")
+        _rows_shape_check(f"arms.J{i}", J, n)
+        out[f"J{i}"] = J
+        dims.append(J.shape[2])
+        for name in (f"bias{i}", f"tau_max{i}"):
+            out[name] = _float_column(f"arms.{name}", arms[name], (J.shape[2],))
+            _rows_shape_check(f"arms.{name}", out[name], n)
+    for name in _ARM_STATES:
+        if arms.get(name) is not None:
+            out[name] = _float_column(f"arms.{name}", arms[name], (sum(dims),))
+            _rows_shape_check(f"arms.{name}", out[name], n)
+    scene = np.asarray(arms.get("scene", np.full(n, "", dtype=str))).astype(str)
+    _rows_shape_check("arms.scene", scene, n)
+    out["scene"] = scene
+    return out
+
+
+def _suspects(raw: dict, n: int) -> np.ndarray:
+    """Rows that may break a rule of ``LoadProblem`` (a superset of those that do)."""
+    bad = ~np.isfinite(raw["mass"]) | (raw["mass"] <= 0)
+    for name in ("inertia", "r1", "r2", "accel", "omega", "alpha", "gravity", "weights"):
+        bad |= _any_row(~np.isfinite(raw[name]))
+    lower, upper = raw["lower"], raw["upper"]
+    bad |= _any_row(np.isnan(lower) | np.isnan(upper) | (lower == np.inf) | (upper == -np.inf) | (lower > upper))
+    bad |= _any_row(raw["weights"] <= 0)
+    K = np.where(bad[:, None, None], np.eye(3), raw["inertia"])
+    scale = np.maximum(np.abs(K).max(axis=(1, 2)), np.finfo(float).tiny)
+    bad |= np.abs(K - K.transpose(0, 2, 1)).max(axis=(1, 2)) > 0.5 * _REL_TOL * scale
+    moments = np.linalg.eigvalsh(K)
+    a, b, c = moments[:, 0], moments[:, 1], moments[:, 2]
+    bad |= (a <= 1e-12 * np.abs(moments).max(axis=1)) | (c > (a + b) * (1.0 + 0.5 * _REL_TOL))
+    with np.errstate(invalid="ignore"):
+        size = np.maximum(raw["mass"], np.abs(np.concatenate(
+            [raw[k].reshape(n, -1) for k in ("inertia", "accel", "omega", "alpha", "gravity")], axis=1)).max(axis=1))
+    bad |= ~(size < _OVERFLOW_SCALE)
+    for name in _LABELS:
+        if raw[name].dtype.kind != "U":
+            bad[:] = True
+    for key, value in raw["extra"].items():
+        bad |= _any_row(np.isnan(value))
+        if key == VIRTUAL_MASS_SHARE:
+            if value.shape[1:] not in ((), (1,)):
+                bad[:] = True
+            else:
+                share = value.reshape(n, -1)[:, 0] if value.ndim > 1 else value
+                bad |= ~((share >= 0.0) & (share <= 1.0))
+    arms = raw.get("arms")
+    if arms is not None:
+        for name in ("J1", "J2", "bias1", "bias2", *(k for k in _ARM_STATES if k in arms)):
+            bad |= _any_row(~np.isfinite(arms[name]))
+        for name in ("tau_max1", "tau_max2"):
+            bad |= _any_row(np.isnan(arms[name]) | (arms[name] <= 0))
+    return bad
+
+
+def _freeze(raw: dict) -> dict:
+    out = {}
+    for key, value in raw.items():
+        out[key] = _freeze(value) if isinstance(value, dict) else _frozen_column(value)
+    return out
+
+
+def _row(a: np.ndarray, i: int) -> np.ndarray:
+    return a[i, ...]  # a view, also a 0-d one for a column of numbers
+
+
+def _instance(columns: Mapping, i: int, validated: bool = True) -> LoadProblem:
+    """Instance i: a view on the rows (``validated``), or a ``LoadProblem`` built and checked from them."""
+    arms = None
+    if "arms" in columns:
+        a = columns["arms"]
+        state = {k: (_row(a[k], i) if k in a else None) for k in (*_ARM_ARRAYS, *_ARM_STATES)}
+        state["scene"] = str(a["scene"][i])
+        arms = _view(Arms, state) if validated else Arms(**state)
+    contacts = None
+    if "contacts" in columns and bool(columns["contacts"]["contacts_present"][i]):
+        contacts = _contacts_at(columns["contacts"], i)
+    extra = {k: _row(v, i) for k, v in columns["extra"].items()}
+    values = {}
+    for name in _FIELD_NAMES:
+        if name in ("mass", "sweep", "t"):
+            values[name] = float(columns[name][i]) if validated else columns[name][i]
+        elif name in _LABELS:
+            values[name] = str(columns[name][i]) if validated else columns[name][i].item()
+        elif name == "arms":
+            values[name] = arms
+        elif name == "extra":
+            values[name] = ReadOnlyMapping(extra) if validated else extra
+        elif name == "contacts":
+            values[name] = contacts
+        else:
+            values[name] = _row(columns[name], i)
+    return _view(LoadProblem, values) if validated else LoadProblem(**values)
+
+
+def _view(cls: type, state: dict):
+    obj = object.__new__(cls)
+    object.__setattr__(obj, "__dict__", state)
+    return obj
+
+
+def instance_view(columns: Mapping, i: int) -> LoadProblem:
+    """Instance i of validated columns as a ``LoadProblem`` whose arrays are views of the rows."""
+    return _instance(columns, i)
+
+
+def take_columns(columns: Mapping, rows) -> dict:
+    """The columns at ``rows`` (a slice: views; positions: copies over immutable buffers)."""
+    out = {}
+    for key, value in columns.items():
+        if isinstance(value, Mapping):
+            out[key] = take_columns(value, rows)
+        else:
+            picked = value[rows]
+            out[key] = picked if isinstance(rows, slice) else _frozen_column(picked)
+    return out
