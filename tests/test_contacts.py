@@ -551,3 +551,14 @@ def test_invariance_carries_the_contacts():
         frame = invariance.check_method(methods.get(key), ps, sample=8)
         assert (frame["n_status_changed"] == 0).all(), key
         assert (frame[["max_rel_force", "max_rel_torque"]].max(axis=1) <= 1e-6).all(), (key, frame)
+
+
+def test_solver_output_from_c_does_not_reach_the_terminal(capfd):
+    """SCS prints some outcomes ("could not determine problem status") from C even with verbose=False; the
+    reference computes in the run's process, so its conic solves run with file descriptor 1 on devnull."""
+    import os
+
+    with certificate.native_stdout_silenced():
+        os.write(1, b"ERROR: could not determine problem status.\n")
+    os.write(1, b"after\n")
+    assert capfd.readouterr().out == "after\n"

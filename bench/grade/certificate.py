@@ -12,7 +12,10 @@ cone, or by the inscribed pyramid with ``facets`` sides for the pyramid referenc
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -360,25 +363,30 @@ def phase_one(p: problems.LoadProblem, torque_limits: bool = True, facets: int |
 _HIGHS = {}
 
 
+@contextlib.contextmanager
+def native_stdout_silenced():
+    """File descriptor 1 pointed at devnull for the block: solver libraries that print from C (the HiGHS
+    banner, SCS's "could not determine problem status") would otherwise write into the run's terminal."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _highs():
     """One HiGHS object per process, reused (making one costs about as much as solving the LP); its
     banner, written once to file descriptor 1 when the first object is made, is sent to devnull."""
-    import os
-    import sys
-
     import highspy
 
     h = _HIGHS.get(os.getpid())
     if h is None:
-        sys.stdout.flush()
-        saved = os.dup(1)
-        try:
-            with open(os.devnull, "w") as null:
-                os.dup2(null.fileno(), 1)
-                h = highspy.Highs()
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
+        with native_stdout_silenced():
+            h = highspy.Highs()
         for option, value in (("output_flag", False), ("presolve", "off"), ("solver", "simplex")):
             h.setOptionValue(option, value)  # presolve costs more than it saves on 13 columns
         _HIGHS.clear()

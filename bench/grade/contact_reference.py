@@ -33,7 +33,7 @@ import numpy as np
 
 from ldbench import problems
 
-from .certificate import INFEASIBLE_MARGIN, Rows, _kkt
+from .certificate import INFEASIBLE_MARGIN, Rows, _kkt, native_stdout_silenced
 
 SOLVERS = ("clarabel", "scs")
 CLARABEL_TOL = 1e-12       # tol_gap_abs, tol_gap_rel, tol_feas
@@ -89,7 +89,9 @@ def _solve(P, q, A, b, sizes, solver: str, nonneg_extra: int = 0) -> tuple[str, 
 
         data = {"P": sp.triu(sp.csc_matrix(P)).tocsc(), "A": sp.csc_matrix(A), "b": b, "c": q}
         cone = {"z": sizes["zero"], "l": n_nonneg, "q": [3] * sizes["soc"]}
-        out = scs.SCS(data, cone, eps_abs=SCS_EPS, eps_rel=SCS_EPS, max_iters=SCS_MAX_ITERS, verbose=False).solve()
+        with native_stdout_silenced():  # SCS prints some outcomes from C even with verbose=False
+            out = scs.SCS(data, cone, eps_abs=SCS_EPS, eps_rel=SCS_EPS, max_iters=SCS_MAX_ITERS,
+                          verbose=False).solve()
         status = str(out["info"]["status"])
         if status == "solved":
             return "optimal", np.array(out["x"])
