@@ -116,13 +116,31 @@ def set_changes(before: tuple[list, list], pset: Any) -> list[str]:
     ``set_fingerprint`` taken before (see ``changes``)."""
     own, each = before
     own_now, each_now = set_fingerprint(pset)
-    found = changes(own, own_now, pset)
+    found = changes(own, own_now, pset) + _view_changes(pset)
     if each != each_now:
         if len(each) != len(each_now):
             return found + ["problems"]
         for i, (a, b) in enumerate(zip(each, each_now)):
             if a != b:
                 found += [f"problems[{i}].{k}" for k in changes(a, b, pset.problems[i])]
+    return found
+
+
+def _view_changes(pset: Any) -> list[str]:
+    """The fields of the views a set kept as columns has made (on demand, during the call or before) that
+    differ from a fresh view of its columns: a view is the set's data, but a method can still write into
+    the ``__dict__`` of one it was handed. The columns themselves are in ``set_fingerprint``."""
+    root = getattr(pset, "_root", None)
+    if getattr(pset, "_columns", None) is None or root is None:
+        return []
+    from ldbench.problems.instance import instance_view
+
+    columns, views, _ = root
+    found = []
+    for k, view in enumerate(views):
+        if view is not None:
+            found += [f"problems[{k}].{f}" for f in changes(fingerprint(instance_view(columns, k)),
+                                                              fingerprint(view), view)]
     return found
 
 
