@@ -105,13 +105,18 @@ DEFINITION_NAMES = {"ns": "the non-squeezing definition (ns, Erhart and Hirche)"
                     "vs": "the virtual stick (vs, the paper's eps at c1 = 1/2)"}
 
 
+def summaries_by_set(ctx: Context) -> dict:
+    """``internal_summary`` of every set with rows to summarise (none for a run without the ns columns)."""
+    if "ns_force" not in ctx.run.solutions:
+        return {}
+    summaries = {n: internal_summary(ctx.rows(n)) for n in ctx.run.sets}
+    return {n: s for n, s in summaries.items() if not s.empty}
+
+
 def findings(ctx: Context) -> list[Finding]:
     """Under each definition, the methods that are internal-force free on every set they ran on, and one set
     where the two definitions reverse each other's verdict, with its numbers."""
-    if "ns_force" not in ctx.run.solutions:
-        return []
-    summaries = {n: internal_summary(ctx.rows(n)) for n in ctx.run.sets}
-    summaries = {n: s for n, s in summaries.items() if not s.empty}
+    summaries = summaries_by_set(ctx)
     if not summaries:
         return []
     keys = sorted(set().union(*(set(s.index) for s in summaries.values())))

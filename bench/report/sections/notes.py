@@ -10,9 +10,10 @@ from ldbench.bench.report import profiles
 from ldbench.bench.report.document import Bullets, Finding, Para, Section, fmt, num, pct, sweep_value
 from ldbench.bench.report.sections.contacts import contact_notes
 from ldbench.bench.report.sections.context import Context
+from ldbench.bench.report.sections.internal_loading import summaries_by_set
 from ldbench.bench.report.sections.sweeps import _sweep_label
 from ldbench.bench.report.stats import (INTERNAL_DEFINITIONS, INTERNAL_FREE_TOL, MIN_NORM_KEYS, _median,
-                                        internal_summary, invariance_frame, paired_ratio, paired_values, share_sets,
+                                        invariance_frame, paired_ratio, paired_values, share_sets,
                                         swept_sets)
 from ldbench.problems.instance import VIRTUAL_MASS_SHARE
 
@@ -166,10 +167,7 @@ def _own_share(ctx: Context, set_name: str) -> bool:
 def _notes_internal(ctx: Context) -> list[str]:
     """Which methods are internal-force free under which definition, with numbers, and where the definitions
     reverse each other's verdict."""
-    if "ns_force" not in ctx.run.solutions:
-        return []
-    summaries = {n: internal_summary(ctx.rows(n)) for n in ctx.run.sets}
-    summaries = {n: s for n, s in summaries.items() if not s.empty}
+    summaries = summaries_by_set(ctx)
     if not summaries:
         return []
     notes = []
