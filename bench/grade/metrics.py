@@ -73,7 +73,10 @@ from ldbench import problems
 from ldbench.methods.base import BatchSolution, Solution
 from ldbench.problems.sets import units as units_set
 
-from . import contact_metrics
+from . import contact_metrics, set_parts
+from .internal_loading import (EQUAL_SHARE, INTERNAL_COLUMNS, SQUEEZE_MIN_DISTANCE, _internal_columns,  # noqa: F401
+                               internal_loading, internal_part, motion_part, virtual_link_basis, virtual_link_frame,
+                               virtual_link_loads, virtual_mass_share, virtual_masses)
 
 FORCE = np.array([0, 1, 2, 6, 7, 8])
 TORQUE = np.array([3, 4, 5, 9, 10, 11])
@@ -82,7 +85,6 @@ RESIDUAL_TOL = 1e-6   # honest "solved": relative residual of L f = Y at most th
 LIMIT_ABS_TOL = 1e-6  # within_limits: excess <= LIMIT_ABS_TOL + LIMIT_REL_TOL * |bound|
 LIMIT_REL_TOL = 1e-6
 SHARE_MIN_FORCE = 1e-9  # share1 is NaN when |Y_F| (N) is below this
-SQUEEZE_MIN_DISTANCE = 1e-12  # squeeze is NaN when the grasps are closer than this (m)
 REF_GAP_FLOOR = 1e-12
 
 METRIC_COLUMNS: dict[str, str] = {
@@ -144,29 +146,71 @@ def _as_batch(solutions: BatchSolution | Sequence[Solution]) -> BatchSolution:
     return BatchSolution.from_solutions(list(solutions))
 
 
+def _row_max(a: np.ndarray, signed_zeros: bool = True, columns=None) -> np.ndarray:
+    """``a[:, columns].max(axis=1)`` of a 2-d float array (all columns by default), bit for bit, as a running
+    maximum over the columns (a reduction along a short axis costs ten times more). The maximum of a row is
+    unique but for the sign of a zero: where a row's maximum is zero and ``a`` may hold -0.0
+    (``signed_zeros``), numpy's own reduction decides."""
+    columns = range(a.shape[1]) if columns is None else columns
+    out = None
+    for j in columns:
+        out = a[:, j] if out is None else np.maximum(out, a[:, j])
+    if signed_zeros and (out == 0.0).any():
+        return a[:, columns].max(axis=1)
+    return out
+
+
+def _row_all(a: np.ndarray) -> np.ndarray:
+    """``a.all(axis=1)`` of a 2-d bool array, column by column."""
+    out = a[:, 0]
+    for j in range(1, a.shape[1]):
+        out = out & a[:, j]
+    return out
+
+
+def _row_any(a: np.ndarray) -> np.ndarray:
+    """``a.any(axis=1)`` of a 2-d bool array, column by column."""
+    out = a[:, 0]
+    for j in range(1, a.shape[1]):
+        out = out | a[:, j]
+    return out
+
+
 def _inf_norm(a: np.ndarray) -> np.ndarray:
-    return np.abs(a).max(axis=-1)
+    return _row_max(np.abs(a), signed_zeros=False)  # |a| holds no -0.0
 
 
-def _box(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _box_bounds(lower: np.ndarray, upper: np.ndarray, idx: np.ndarray) -> tuple:
+    """The bounds on components ``idx``, their tolerances and whether any is a zero (instance-only)."""
+    lo, up = lower[:, idx], upper[:, idx]
+    return (lo, up, LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lo), LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(up),
+            np.array(bool((lo == 0.0).any() or (up == 0.0).any())))
+
+
+def _box(f: np.ndarray, bounds: tuple, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Largest excess of f over its bounds on components ``idx`` (>= 0, NaN if f is NaN) and whether every
-    excess is within tolerance."""
+    excess is within tolerance; ``bounds`` from ``_box_bounds``."""
+    lo, up, tol_lo, tol_up, zero_bound = bounds
+    fi = f[:, idx]
     with np.errstate(invalid="ignore"):
-        below = lower[:, idx] - f[:, idx]
-        above = f[:, idx] - upper[:, idx]
+        below = lo - fi
+        above = fi - up
         excess = np.maximum(np.maximum(below, above), 0.0)
-        ok = (below <= LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lower[:, idx])) & (
-            above <= LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(upper[:, idx]))
-    return excess.max(axis=1), ok.all(axis=1)
+        ok = (below <= tol_lo) & (above <= tol_up)
+    # A difference is -0.0 only as (-0.0) - (+0.0): excess holds -0.0 only against a zero bound.
+    return _row_max(excess, signed_zeros=bool(zero_bound)), _row_all(ok)
 
 
-def _joint_groups(pset: problems.ProblemSet) -> list[tuple[np.ndarray, tuple[int, int] | None]]:
-    """Instances grouped by the shape of their arms (None: no arms); one group in every built-in set."""
-    dofs = [None if p.arms is None else p.arms.dofs for p in pset]
-    groups: dict[Any, list[int]] = {}
-    for i, d in enumerate(dofs):
-        groups.setdefault(d, []).append(i)
-    return [(np.asarray(idx), d) for d, idx in groups.items()]
+def _share_parts(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``|Y_F|^2`` and where ``|Y_F|`` is large enough for ``share1`` (instance-only)."""
+    yf2 = np.einsum("ni,ni->n", Y[:, :3], Y[:, :3])
+    return yf2, np.sqrt(yf2) > SHARE_MIN_FORCE
+
+
+def _has_limits(pset: problems.ProblemSet, limited_joints: np.ndarray) -> np.ndarray:
+    """(n,) bool: the instance has a finite force or torque bound, a joint-torque limit or contacts."""
+    has = _row_any(np.isfinite(pset.lower)) | _row_any(np.isfinite(pset.upper)) | limited_joints
+    return has | pset.contact_arrays["present"] if pset.has_contacts else has
 
 
 def _joint_metrics(pset: problems.ProblemSet, f: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -177,7 +221,7 @@ def _joint_metrics(pset: problems.ProblemSet, f: np.ndarray) -> tuple[np.ndarray
     ratio = np.full(n, np.nan)
     effort = np.full(n, np.nan)
     ok = np.ones(n, dtype=bool)
-    for idx, dofs in _joint_groups(pset):
+    for idx, dofs in set_parts.part(pset, "arm_groups", lambda: set_parts.arm_groups(pset)):
         if dofs is None:
             continue
         sub = pset if len(idx) == n else pset[idx]
@@ -199,197 +243,37 @@ def _joint_metrics(pset: problems.ProblemSet, f: np.ndarray) -> tuple[np.ndarray
     return viol, ratio, effort, ok
 
 
-def _box_utilisation(f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def _box_utilisation(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, parts: tuple | None = None,
+                     finite: np.ndarray | None = None) -> np.ndarray:
     """(n,) the largest ratio of a component of f to the bound on the side it approaches (``f_j / upper_j``
     for ``upper_j > 0``, ``f_j / lower_j`` for ``lower_j < 0``), at least 0; ``inf`` where f breaks a bound that
     excludes 0 (``upper_j <= 0`` or ``lower_j >= 0``, beyond the tolerance of ``within_limits``); NaN where the
     instance has no finite bound or f is NaN."""
+    parts = _utilisation_parts(lower, upper) if parts is None else parts
+    up_side, lo_side, zero_up, zero_lo, tol_up, tol_lo, bounded = parts
     with np.errstate(invalid="ignore", divide="ignore"):
-        up = np.where(np.isfinite(upper) & (upper > 0), f / upper, -np.inf)
-        lo = np.where(np.isfinite(lower) & (lower < 0), f / lower, -np.inf)
-        broken_up = np.isfinite(upper) & (upper <= 0) & (f - upper > LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(upper))
-        broken_lo = np.isfinite(lower) & (lower >= 0) & (lower - f > LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lower))
-    util = np.maximum(np.maximum(up, lo).max(axis=1), 0.0)
-    util = np.where((broken_up | broken_lo).any(axis=1), np.inf, util)
-    bounded = (np.isfinite(lower) | np.isfinite(upper)).any(axis=1)
-    return np.where(bounded & np.isfinite(f).all(axis=1), util, np.nan)
+        up = np.where(up_side, f / upper, -np.inf)
+        lo = np.where(lo_side, f / lower, -np.inf)
+        broken = None
+        if zero_up.any():
+            broken = zero_up & (f - upper > tol_up)
+        if zero_lo.any():
+            broken_lo = zero_lo & (lower - f > tol_lo)
+            broken = broken_lo if broken is None else broken | broken_lo
+    util = np.maximum(_row_max(np.maximum(up, lo)), 0.0)
+    if broken is not None:
+        util = np.where(_row_any(broken), np.inf, util)
+    finite = _row_all(np.isfinite(f)) if finite is None else finite
+    return np.where(bounded & finite, util, np.nan)
 
 
-# --- internal loading -----------------------------------------------------------------------------------
-
-INTERNAL_COLUMNS = ("vs_force", "vs_torque", "ns_force", "ns_torque", "vl_tension", "vl_shear", "vl_torsion",
-                    "vl_bending", "squeeze")
-EQUAL_SHARE = 0.5
-
-
-def virtual_mass_share(pset: problems.ProblemSet) -> np.ndarray:
-    """(n,) arm 1's virtual-mass share delta_1 of each instance: ``extra["virtual_mass_share"]`` where the
-    instance has one (checked at construction: 0 <= delta_1 <= 1), else 1/2."""
-    key = problems.instance.VIRTUAL_MASS_SHARE
-    return np.array([float(p.extra[key].reshape(-1)[0]) if key in p.extra else EQUAL_SHARE for p in pset])
-
-
-def virtual_masses(pset: problems.ProblemSet) -> np.ndarray:
-    """(n, 12, 12) ``M* = blockdiag(d1 m I3, d1 K, d2 m I3, d2 K)`` of each instance (module docstring):
-    Erhart and Hirche's weighting of the non-squeezing generalized inverse, the object's mass m and inertia K
-    about the CoM shared between virtual masses and inertias at the grasp points, d1 = ``virtual_mass_share``,
-    d2 = 1 - d1. Positive semi-definite; ``L M* L^T`` is positive definite for every d1 in [0, 1]."""
-    d1 = virtual_mass_share(pset)
-    n = len(pset)
-    M = np.zeros((n, 12, 12))
-    eye = np.eye(3)
-    for d, sl in ((d1, slice(0, 6)), (1.0 - d1, slice(6, 12))):
-        block = np.zeros((n, 6, 6))
-        block[:, :3, :3] = (d * pset.mass)[:, None, None] * eye
-        block[:, 3:, 3:] = d[:, None, None] * pset.inertia
-        M[:, sl, sl] = block
-    return M
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) skew(v) for v (n, 3): skew(v) @ b == cross(v, b)."""
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    return S - np.swapaxes(S, -1, -2)
-
-
-def _midpoint_grasp_matrix(pset: problems.ProblemSet) -> np.ndarray:
-    """(n, 6, 12) ``G = T L``: each arm's wrench taken to the midpoint of the grasp line and written in the
-    ``virtual_link_frame`` (world axes where the grasps coincide), ``G_1 = [[R, 0], [R skew(-d/2), R]]``,
-    ``G_2 = [[R, 0], [R skew(d/2), R]]``, d = p2 - p1. T is invertible, so ``G f = T L f``."""
-    R = virtual_link_frame(pset)
-    R = np.where(np.isfinite(R), R, np.eye(3))
-    S = _skew((pset.r1 - pset.r2) / 2.0)
-    G = np.zeros((len(pset), 6, 12))
-    for sl, sign in ((slice(0, 6), -1.0), (slice(6, 12), 1.0)):
-        block = np.zeros((len(pset), 6, 6))
-        block[:, :3, :3] = R
-        block[:, 3:, :3] = sign * (R @ S)
-        block[:, 3:, 3:] = R
-        G[:, :, sl] = block
-    return G
-
-
-def motion_part(pset: problems.ProblemSet, f) -> np.ndarray:
-    """(n, 12) the motion-inducing part ``f_m = M* L^T (L M* L^T)^-1 L f`` of answers f (n, 12) under each
-    instance's ``virtual_masses``. It depends on f only through ``L f`` (any two answers of ``L f = Y`` have
-    the same f_m). In the instance's own units: M* is built from its m and K, so the decomposition commutes
-    with a change of length unit.
-
-    Computed as ``M* G^T (G M* G^T)^-1 G f`` with ``G = T L`` (``_midpoint_grasp_matrix``; the same f_m for
-    any invertible T) and the 6 x 6 system equilibrated by its diagonal: at the midpoint and in the
-    grasp-line frame the ill-conditioning of long lever arms (``|d|^2 m`` across the line against K along it) is
-    a scaling of the axes, which the equilibration removes; in world axes at the CoM the same solve loses
-    1e-7 N·m on ``lever-arm`` at ``|r| = 100 m``."""
-    f = np.asarray(f, dtype=float)
-    if f.shape != (len(pset), 12):
-        raise ValueError(f"f: shape {f.shape}; the rule is ({len(pset)}, 12), one answer per instance")
-    if not len(pset):
-        return np.zeros((0, 12))
-    G = _midpoint_grasp_matrix(pset)
-    GM = G @ virtual_masses(pset)                                   # (n, 6, 12)
-    A = GM @ np.swapaxes(G, 1, 2)                                   # G M* G^T, (n, 6, 6)
-    scale = 1.0 / np.sqrt(np.einsum("nii->ni", A))                  # positive: G M* G^T is positive definite
-    As = A * scale[:, :, None] * scale[:, None, :]
-    b = np.einsum("nij,nj->ni", G, f) * scale
-    lam = np.linalg.solve(As, b[..., None])[..., 0] * scale
-    return np.einsum("nji,nj->ni", GM, lam)
-
-
-def internal_part(pset: problems.ProblemSet, f) -> np.ndarray:
-    """(n, 12) the non-squeezing internal part ``f_i = f - f_m`` of answers f (n, 12) (Erhart and Hirche 2015;
-    module docstring), ``L f_i = 0``; under each instance's ``virtual_masses`` and in its own units."""
-    f = np.asarray(f, dtype=float)
-    return f - motion_part(pset, f)
-
-
-def virtual_link_frame(pset: problems.ProblemSet) -> np.ndarray:
-    """(n, 3, 3) the link frame, rows ``u, e1, e2`` (world axes, right-handed): ``u = (p2 - p1) / |p2 - p1|``
-    along the grasp line, ``e1`` the unit part of the world axis least aligned with u that is normal to u,
-    ``e2 = u x e1``. NaN where the grasps are closer than ``SQUEEZE_MIN_DISTANCE``."""
-    d = pset.r1 - pset.r2                                           # p2 - p1
-    dist = np.linalg.norm(d, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = d / dist[:, None]
-    u[dist <= SQUEEZE_MIN_DISTANCE] = np.nan
-    axis = np.eye(3)[np.argmin(np.abs(np.nan_to_num(u)), axis=1)]
-    with np.errstate(invalid="ignore"):
-        e1 = axis - np.einsum("ni,ni->n", axis, u)[:, None] * u
-        e1 /= np.linalg.norm(e1, axis=1)[:, None]
-    return np.stack([u, e1, np.cross(u, e1)], axis=1)
-
-
-def virtual_link_basis(pset: problems.ProblemSet) -> np.ndarray:
-    """(n, 12, 6) B with ``f_i = B c``: the internal wrench whose virtual-link load (Williams and Khatib 1993)
-    has the coordinates ``c = (tension, shear_e1, shear_e2, torsion, bending_e1, bending_e2)`` in the
-    ``virtual_link_frame`` (N and N·m). The link load ``l = (l_F, l_n)`` is arm 2's wrench moved to the
-    midpoint of the grasp line; with ``d = p2 - p1``: ``F2 = l_F``, ``n2 = l_n - (d / 2) x l_F``,
-    ``F1 = -l_F``, ``n1 = -l_n - (d / 2) x l_F``, so ``L B = 0`` and B maps R^6 onto the null space of L."""
-    frame = virtual_link_frame(pset)                               # rows u, e1, e2
-    axes = np.swapaxes(frame, 1, 2)                                # columns: world vector = axes @ coords
-    S = _skew((pset.r1 - pset.r2) / 2.0)                            # skew(d / 2)
-    B = np.zeros((len(pset), 12, 6))
-    B[:, 0:3, 0:3] = -axes
-    B[:, 3:6, 0:3] = -S @ axes
-    B[:, 3:6, 3:6] = -axes
-    B[:, 6:9, 0:3] = axes
-    B[:, 9:12, 0:3] = -S @ axes
-    B[:, 9:12, 3:6] = axes
-    return B
-
-
-def virtual_link_loads(pset: problems.ProblemSet, f_internal) -> np.ndarray:
-    """(n, 6) the coordinates ``c`` of ``virtual_link_basis`` of internal wrenches f_internal (n, 12):
-    ``l = ((F2 - F1) / 2, (n2 + (d/2) x F2 - n1 + (d/2) x F1) / 2)`` (both arms' wrenches moved to the midpoint;
-    equal halves when ``L f_internal = 0``, so ``B c = f_internal`` exactly there) in the link frame."""
-    f = np.asarray(f_internal, dtype=float)
-    half = (pset.r1 - pset.r2) / 2.0
-    F1, n1, F2, n2 = f[:, 0:3], f[:, 3:6], f[:, 6:9], f[:, 9:12]
-    l_F = (F2 - F1) / 2.0
-    l_n = (n2 + np.cross(half, F2) - n1 + np.cross(half, F1)) / 2.0
-    frame = virtual_link_frame(pset)
-    return np.concatenate([np.einsum("nij,nj->ni", frame, l_F), np.einsum("nij,nj->ni", frame, l_n)], axis=1)
-
-
-def _internal_columns(pset: problems.ProblemSet, f: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> dict:
-    """The columns ``INTERNAL_COLUMNS`` for answers f in SI; w_i = L_i f_i (n, 6)."""
-    out: dict[str, np.ndarray] = {}
-    h = (w2 - w1) / 2.0                            # the virtual stick at the CoM, = eps for c1 = 1/2 (eq. 20)
-    out["vs_force"] = np.linalg.norm(h[:, :3], axis=1)
-    out["vs_torque"] = np.linalg.norm(h[:, 3:], axis=1)
-    fi = internal_part(pset, f)
-    out["ns_force"] = np.maximum(np.linalg.norm(fi[:, 0:3], axis=1), np.linalg.norm(fi[:, 6:9], axis=1))
-    out["ns_torque"] = np.maximum(np.linalg.norm(fi[:, 3:6], axis=1), np.linalg.norm(fi[:, 9:12], axis=1))
-    c = virtual_link_loads(pset, fi)
-    out["vl_tension"] = c[:, 0]
-    out["vl_shear"] = np.linalg.norm(c[:, 1:3], axis=1)
-    out["vl_torsion"] = np.abs(c[:, 3])
-    out["vl_bending"] = np.linalg.norm(c[:, 4:6], axis=1)
-    d = pset.r1 - pset.r2                          # = p2 - p1: from grasp 1 to grasp 2
-    dist = np.linalg.norm(d, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = d / dist[:, None]
-        squeeze = np.einsum("ni,ni->n", f[:, 0:3] - f[:, 6:9], u) / 2.0
-    out["squeeze"] = np.where(dist > SQUEEZE_MIN_DISTANCE, squeeze, np.nan)
-    return out
-
-
-def internal_loading(pset: problems.ProblemSet, f) -> dict[str, np.ndarray]:
-    """The internal-loading columns of answers f (n, 12) to the instances of pset, each (n,) float in SI
-    (instances in another length unit are mapped back first, as in ``evaluate``): ``vs_force``,
-    ``vs_torque``, ``ns_force``, ``ns_torque``, ``vl_tension``, ``vl_shear``, ``vl_torsion``, ``vl_bending``,
-    ``squeeze`` (definitions in the module docstring)."""
-    f = np.asarray(f, dtype=float)
-    if f.shape != (len(pset), 12):
-        raise ValueError(f"f: shape {f.shape}; the rule is ({len(pset)}, 12), one answer per instance")
-    if not len(pset):
-        return {c: np.zeros(0) for c in INTERNAL_COLUMNS}
-    length_unit = units_set.length_units(pset)
-    if length_unit is not None:
-        pset, f = units_set.in_si(pset), units_set.to_si(f, length_unit)
-    w1 = np.einsum("nij,nj->ni", pset.L1, f[:, :6])
-    w2 = np.einsum("nij,nj->ni", pset.L2, f[:, 6:])
-    return {c: np.asarray(v, dtype=float) for c, v in _internal_columns(pset, f, w1, w2).items()}
+def _utilisation_parts(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The masks and tolerances of ``_box_utilisation`` (instance-only): the sides a ratio is taken on, the
+    finite bounds that exclude 0 and their tolerances, and whether an instance has a finite bound."""
+    return (np.isfinite(upper) & (upper > 0), np.isfinite(lower) & (lower < 0),
+            np.isfinite(upper) & (upper <= 0), np.isfinite(lower) & (lower >= 0),
+            LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(upper), LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lower),
+            (np.isfinite(lower) | np.isfinite(upper)).any(axis=1))
 
 
 def evaluate(pset: problems.ProblemSet, solutions: BatchSolution | Sequence[Solution], reference: Any = None,
@@ -421,47 +305,48 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
 
     # Instances written in another length unit (the `units` set) are graded in SI, so that every column is
     # in N and N·m and the residual's floor max(1, |Y|) means 1 N / 1 N·m on every instance.
-    length_unit = units_set.length_units(pset)
+    length_unit = set_parts.part(pset, "length_units", lambda: units_set.length_units(pset))
     if length_unit is not None:
-        pset, f = units_set.in_si(pset), units_set.to_si(f, length_unit)
+        pset, f = set_parts.part(pset, "si", lambda: units_set.in_si(pset)), units_set.to_si(f, length_unit)
         if reference is not None:
             ref = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
             reference = dataclasses.replace(ref, f=units_set.to_si(ref.f, length_unit),
                                             pyramid_f=None if ref.pyramid_f is None else units_set.to_si(ref.pyramid_f, length_unit))
 
     L1, L2, Y = pset.L1, pset.L2, pset.Y
+    floor_force, floor_torque = set_parts.part(pset, "residual_floor", lambda: (
+        np.maximum(1.0, _inf_norm(Y[:, :3])), np.maximum(1.0, _inf_norm(Y[:, 3:]))))
     w1 = np.einsum("nij,nj->ni", L1, f[:, :6])  # L1 f1: arm 1's wrench at the CoM
     w2 = np.einsum("nij,nj->ni", L2, f[:, 6:])
     r = w1 + w2 - Y                                # L f - Y (eq. 6)
     out["res_force"] = _inf_norm(r[:, :3])
     out["res_torque"] = _inf_norm(r[:, 3:])
-    out["residual"] = np.maximum(out["res_force"] / np.maximum(1.0, _inf_norm(Y[:, :3])),
-                                 out["res_torque"] / np.maximum(1.0, _inf_norm(Y[:, 3:])))
+    out["residual"] = np.maximum(out["res_force"] / floor_force, out["res_torque"] / floor_torque)
 
     lower, upper = pset.lower, pset.upper
-    out["viol_force"], box_force_ok = _box(f, lower, upper, FORCE)
-    out["viol_torque"], box_torque_ok = _box(f, lower, upper, TORQUE)
+    bounds = set_parts.part(pset, "box", lambda: (_box_bounds(lower, upper, FORCE), _box_bounds(lower, upper, TORQUE),
+                                                  _utilisation_parts(lower, upper)))
+    out["viol_force"], box_force_ok = _box(f, bounds[0], FORCE)
+    out["viol_torque"], box_torque_ok = _box(f, bounds[1], TORQUE)
     out["viol_joint"], out["tau_ratio"], out["tau_effort"], joint_ok = _joint_metrics(pset, f)
-    limited_joints = np.array([p.has_torque_limits for p in pset]) if any(p.arms is not None for p in pset) \
-        else np.zeros(n, dtype=bool)
-    out["utilisation"] = np.fmax(_box_utilisation(f, lower, upper), np.where(limited_joints, out["tau_ratio"], np.nan))
+    limited_joints = set_parts.part(pset, "limited_joints", lambda: set_parts.limited_joints(pset))
+    finite = _row_all(np.isfinite(f))
+    out["utilisation"] = np.fmax(_box_utilisation(f, lower, upper, bounds[2], finite),
+                                 np.where(limited_joints, out["tau_ratio"], np.nan))
     box_ok = box_force_ok & box_torque_ok
-    finite = np.isfinite(f).all(axis=1)
     contact = contact_metrics.contact_conditions(pset, f, LIMIT_ABS_TOL, LIMIT_REL_TOL)
     contact_ok = contact.pop("ok")
     out.update(contact)
     out["within_limits"] = box_ok & joint_ok & contact_ok & finite
 
     out.update(_internal_columns(pset, f, w1, w2))
-    yf2 = np.einsum("ni,ni->n", Y[:, :3], Y[:, :3])
+    yf2, shared = set_parts.part(pset, "share", lambda: _share_parts(Y))
     with np.errstate(invalid="ignore", divide="ignore"):
         share = np.einsum("ni,ni->n", w1[:, :3], Y[:, :3]) / yf2
-    out["share1"] = np.where(np.sqrt(yf2) > SHARE_MIN_FORCE, share, np.nan)
+    out["share1"] = np.where(shared, share, np.nan)
     out["cost"] = 0.5 * np.einsum("ni,ni->n", pset.weights, f * f)
 
-    has_limits = np.isfinite(lower).any(axis=1) | np.isfinite(upper).any(axis=1) | limited_joints
-    if pset.has_contacts:
-        has_limits |= pset.contact_arrays["present"]
+    has_limits = set_parts.part(pset, "has_limits", lambda: _has_limits(pset, limited_joints))
     out["grip_ratio"] = out["normal_excess"] = np.full(n, np.nan)
     if reference is not None:
         exact = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
@@ -474,8 +359,9 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
             gap = (out["cost"] - ref.cost) / np.maximum(ref.cost, REF_GAP_FLOOR)
             diff = f - ref.f
         out["ref_gap"] = np.where(optimal, gap, np.nan)
-        out["ref_dist_force"] = np.where(optimal, _inf_norm(diff[:, FORCE]), np.nan)
-        out["ref_dist_torque"] = np.where(optimal, _inf_norm(diff[:, TORQUE]), np.nan)
+        diff = np.abs(diff)
+        out["ref_dist_force"] = np.where(optimal, _row_max(diff, False, FORCE), np.nan)
+        out["ref_dist_torque"] = np.where(optimal, _row_max(diff, False, TORQUE), np.nan)
         proven_infeasible = ref.verdict == "infeasible"
         known_feasible = optimal | ~has_limits
     else:

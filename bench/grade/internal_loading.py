@@ -1,0 +1,225 @@
+"""The internal-loading columns of a method's answers (DESIGN section 5; definitions in the docstring of
+``ldbench.bench.grade.metrics``): the virtual stick, Erhart and Hirche's non-squeezing decomposition under
+virtual masses and inertias, and the virtual link of Williams and Khatib, vectorised over a set.
+
+The parts that depend on the instances alone (the midpoint grasp matrices, ``G M*`` and the equilibrated
+``G M* G^T``, the virtual-link frames, the grasp lines) are computed once per set (``set_parts``) and shared
+by every method graded on it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ldbench import problems
+from ldbench.problems.sets import units as units_set
+
+from . import set_parts
+
+SQUEEZE_MIN_DISTANCE = 1e-12  # squeeze is NaN when the grasps are closer than this (m)
+
+INTERNAL_COLUMNS = ("vs_force", "vs_torque", "ns_force", "ns_torque", "vl_tension", "vl_shear", "vl_torsion",
+                    "vl_bending", "squeeze")
+EQUAL_SHARE = 0.5
+
+
+def virtual_mass_share(pset: problems.ProblemSet) -> np.ndarray:
+    """(n,) arm 1's virtual-mass share delta_1 of each instance: ``extra["virtual_mass_share"]`` where the
+    instance has one (checked at construction: 0 <= delta_1 <= 1), else 1/2."""
+    return set_parts.extra_first(pset, problems.instance.VIRTUAL_MASS_SHARE, EQUAL_SHARE)
+
+
+def virtual_masses(pset: problems.ProblemSet) -> np.ndarray:
+    """(n, 12, 12) ``M* = blockdiag(d1 m I3, d1 K, d2 m I3, d2 K)`` of each instance (module docstring):
+    Erhart and Hirche's weighting of the non-squeezing generalized inverse, the object's mass m and inertia K
+    about the CoM shared between virtual masses and inertias at the grasp points, d1 = ``virtual_mass_share``,
+    d2 = 1 - d1. Positive semi-definite; ``L M* L^T`` is positive definite for every d1 in [0, 1]."""
+    d1 = virtual_mass_share(pset)
+    n = len(pset)
+    M = np.zeros((n, 12, 12))
+    eye = np.eye(3)
+    for d, sl in ((d1, slice(0, 6)), (1.0 - d1, slice(6, 12))):
+        block = np.zeros((n, 6, 6))
+        block[:, :3, :3] = (d * pset.mass)[:, None, None] * eye
+        block[:, 3:, 3:] = d[:, None, None] * pset.inertia
+        M[:, sl, sl] = block
+    return M
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) skew(v) for v (n, 3): skew(v) @ b == cross(v, b)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    return S - np.swapaxes(S, -1, -2)
+
+
+def _midpoint_grasp_matrix(pset: problems.ProblemSet) -> np.ndarray:
+    """(n, 6, 12) ``G = T L``: each arm's wrench taken to the midpoint of the grasp line and written in the
+    ``virtual_link_frame`` (world axes where the grasps coincide), ``G_1 = [[R, 0], [R skew(-d/2), R]]``,
+    ``G_2 = [[R, 0], [R skew(d/2), R]]``, d = p2 - p1. T is invertible, so ``G f = T L f``."""
+    R = _link_frame(pset)
+    R = np.where(np.isfinite(R), R, np.eye(3))
+    S = _skew((pset.r1 - pset.r2) / 2.0)
+    G = np.zeros((len(pset), 6, 12))
+    for sl, sign in ((slice(0, 6), -1.0), (slice(6, 12), 1.0)):
+        block = np.zeros((len(pset), 6, 6))
+        block[:, :3, :3] = R
+        block[:, 3:, :3] = sign * (R @ S)
+        block[:, 3:, 3:] = R
+        G[:, :, sl] = block
+    return G
+
+
+def motion_part(pset: problems.ProblemSet, f) -> np.ndarray:
+    """(n, 12) the motion-inducing part ``f_m = M* L^T (L M* L^T)^-1 L f`` of answers f (n, 12) under each
+    instance's ``virtual_masses``. It depends on f only through ``L f`` (any two answers of ``L f = Y`` have
+    the same f_m). In the instance's own units: M* is built from its m and K, so the decomposition commutes
+    with a change of length unit.
+
+    Computed as ``M* G^T (G M* G^T)^-1 G f`` with ``G = T L`` (``_midpoint_grasp_matrix``; the same f_m for
+    any invertible T) and the 6 x 6 system equilibrated by its diagonal: at the midpoint and in the
+    grasp-line frame the ill-conditioning of long lever arms (``|d|^2 m`` across the line against K along it) is
+    a scaling of the axes, which the equilibration removes; in world axes at the CoM the same solve loses
+    1e-7 N·m on ``lever-arm`` at ``|r| = 100 m``."""
+    f = np.asarray(f, dtype=float)
+    if f.shape != (len(pset), 12):
+        raise ValueError(f"f: shape {f.shape}; the rule is ({len(pset)}, 12), one answer per instance")
+    if not len(pset):
+        return np.zeros((0, 12))
+    G, GM, As, scale = set_parts.part(pset, "motion", lambda: _motion_parts(pset))
+    b = np.einsum("nij,nj->ni", G, f) * scale
+    lam = np.linalg.solve(As, b[..., None])[..., 0] * scale
+    return np.einsum("nji,nj->ni", GM, lam)
+
+
+def _motion_parts(pset: problems.ProblemSet) -> tuple[np.ndarray, ...]:
+    """``G``, ``G M*``, the equilibrated ``G M* G^T`` and its scaling of ``motion_part`` (instance-only)."""
+    G = _midpoint_grasp_matrix(pset)
+    GM = G @ virtual_masses(pset)                                   # (n, 6, 12)
+    A = GM @ np.swapaxes(G, 1, 2)                                   # G M* G^T, (n, 6, 6)
+    scale = 1.0 / np.sqrt(np.einsum("nii->ni", A))                  # positive: G M* G^T is positive definite
+    As = A * scale[:, :, None] * scale[:, None, :]
+    return G, GM, As, scale
+
+
+def internal_part(pset: problems.ProblemSet, f) -> np.ndarray:
+    """(n, 12) the non-squeezing internal part ``f_i = f - f_m`` of answers f (n, 12) (Erhart and Hirche 2015;
+    module docstring), ``L f_i = 0``; under each instance's ``virtual_masses`` and in its own units."""
+    f = np.asarray(f, dtype=float)
+    return f - motion_part(pset, f)
+
+
+def virtual_link_frame(pset: problems.ProblemSet) -> np.ndarray:
+    """(n, 3, 3) the link frame, rows ``u, e1, e2`` (world axes, right-handed): ``u = (p2 - p1) / |p2 - p1|``
+    along the grasp line, ``e1`` the unit part of the world axis least aligned with u that is normal to u,
+    ``e2 = u x e1``. NaN where the grasps are closer than ``SQUEEZE_MIN_DISTANCE``."""
+    return _link_frame(pset).copy()
+
+
+def _link_frame(pset: problems.ProblemSet) -> np.ndarray:
+    """``virtual_link_frame``, computed once per set (read-only)."""
+    return set_parts.part(pset, "link_frame", lambda: _make_link_frame(pset))
+
+
+def _make_link_frame(pset: problems.ProblemSet) -> np.ndarray:
+    d = pset.r1 - pset.r2                                           # p2 - p1
+    dist = np.linalg.norm(d, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = d / dist[:, None]
+    u[dist <= SQUEEZE_MIN_DISTANCE] = np.nan
+    axis = np.eye(3)[np.argmin(np.abs(np.nan_to_num(u)), axis=1)]
+    with np.errstate(invalid="ignore"):
+        e1 = axis - np.einsum("ni,ni->n", axis, u)[:, None] * u
+        e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    return np.stack([u, e1, np.cross(u, e1)], axis=1)
+
+
+def virtual_link_basis(pset: problems.ProblemSet) -> np.ndarray:
+    """(n, 12, 6) B with ``f_i = B c``: the internal wrench whose virtual-link load (Williams and Khatib 1993)
+    has the coordinates ``c = (tension, shear_e1, shear_e2, torsion, bending_e1, bending_e2)`` in the
+    ``virtual_link_frame`` (N and N·m). The link load ``l = (l_F, l_n)`` is arm 2's wrench moved to the
+    midpoint of the grasp line; with ``d = p2 - p1``: ``F2 = l_F``, ``n2 = l_n - (d / 2) x l_F``,
+    ``F1 = -l_F``, ``n1 = -l_n - (d / 2) x l_F``, so ``L B = 0`` and B maps R^6 onto the null space of L."""
+    frame = virtual_link_frame(pset)                               # rows u, e1, e2
+    axes = np.swapaxes(frame, 1, 2)                                # columns: world vector = axes @ coords
+    S = _skew((pset.r1 - pset.r2) / 2.0)                            # skew(d / 2)
+    B = np.zeros((len(pset), 12, 6))
+    B[:, 0:3, 0:3] = -axes
+    B[:, 3:6, 0:3] = -S @ axes
+    B[:, 3:6, 3:6] = -axes
+    B[:, 6:9, 0:3] = axes
+    B[:, 9:12, 0:3] = -S @ axes
+    B[:, 9:12, 3:6] = axes
+    return B
+
+
+def virtual_link_loads(pset: problems.ProblemSet, f_internal) -> np.ndarray:
+    """(n, 6) the coordinates ``c`` of ``virtual_link_basis`` of internal wrenches f_internal (n, 12):
+    ``l = ((F2 - F1) / 2, (n2 + (d/2) x F2 - n1 + (d/2) x F1) / 2)`` (both arms' wrenches moved to the midpoint;
+    equal halves when ``L f_internal = 0``, so ``B c = f_internal`` exactly there) in the link frame."""
+    f = np.asarray(f_internal, dtype=float)
+    half = set_parts.part(pset, "half_grasp_line", lambda: (pset.r1 - pset.r2) / 2.0)
+    F1, n1, F2, n2 = f[:, 0:3], f[:, 3:6], f[:, 6:9], f[:, 9:12]
+    l_F = (F2 - F1) / 2.0
+    l_n = (n2 + np.cross(half, F2) - n1 + np.cross(half, F1)) / 2.0
+    frame = _link_frame(pset)
+    return np.concatenate([np.einsum("nij,nj->ni", frame, l_F), np.einsum("nij,nj->ni", frame, l_n)], axis=1)
+
+
+def _internal_columns(pset: problems.ProblemSet, f: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> dict:
+    """The columns ``INTERNAL_COLUMNS`` for answers f in SI; w_i = L_i f_i (n, 6)."""
+    out: dict[str, np.ndarray] = {}
+    h = (w2 - w1) / 2.0                            # the virtual stick at the CoM, = eps for c1 = 1/2 (eq. 20)
+    out["vs_force"] = row_norm(h, 0, 3)
+    out["vs_torque"] = row_norm(h, 3, 6)
+    fi = f - motion_part(pset, f)
+    out["ns_force"] = np.maximum(row_norm(fi, 0, 3), row_norm(fi, 6, 9))
+    out["ns_torque"] = np.maximum(row_norm(fi, 3, 6), row_norm(fi, 9, 12))
+    c = virtual_link_loads(pset, fi)
+    out["vl_tension"] = c[:, 0]
+    out["vl_shear"] = row_norm(c, 1, 3)
+    out["vl_torsion"] = np.abs(c[:, 3])
+    out["vl_bending"] = row_norm(c, 4, 6)
+    u, apart = set_parts.part(pset, "grasp_line", lambda: _grasp_line(pset))
+    with np.errstate(invalid="ignore"):
+        squeeze = np.einsum("ni,ni->n", f[:, 0:3] - f[:, 6:9], u) / 2.0
+    out["squeeze"] = np.where(apart, squeeze, np.nan)
+    return out
+
+
+def _grasp_line(pset: problems.ProblemSet) -> tuple[np.ndarray, np.ndarray]:
+    """``u = d / |d|`` (d = p2 - p1, from grasp 1 to grasp 2) and whether ``|d| > SQUEEZE_MIN_DISTANCE``."""
+    d = pset.r1 - pset.r2
+    dist = np.linalg.norm(d, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = d / dist[:, None]
+    return u, dist > SQUEEZE_MIN_DISTANCE
+
+
+def row_norm(a: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """(n,) ``np.linalg.norm(a[:, start:stop], axis=1)`` for 2 or 3 columns, summed column by column in the
+    order numpy's reduction takes them (the same bits), without a reduction along the short axis."""
+    total = a[:, start] * a[:, start]
+    for j in range(start + 1, stop):
+        total = total + a[:, j] * a[:, j]
+    return np.sqrt(total)
+
+
+def internal_loading(pset: problems.ProblemSet, f) -> dict[str, np.ndarray]:
+    """The internal-loading columns of answers f (n, 12) to the instances of pset, each (n,) float in SI
+    (instances in another length unit are mapped back first, as in ``evaluate``): ``vs_force``,
+    ``vs_torque``, ``ns_force``, ``ns_torque``, ``vl_tension``, ``vl_shear``, ``vl_torsion``, ``vl_bending``,
+    ``squeeze`` (definitions in the module docstring)."""
+    f = np.asarray(f, dtype=float)
+    if f.shape != (len(pset), 12):
+        raise ValueError(f"f: shape {f.shape}; the rule is ({len(pset)}, 12), one answer per instance")
+    if not len(pset):
+        return {c: np.zeros(0) for c in INTERNAL_COLUMNS}
+    length_unit = units_set.length_units(pset)
+    if length_unit is not None:
+        pset, f = units_set.in_si(pset), units_set.to_si(f, length_unit)
+    w1 = np.einsum("nij,nj->ni", pset.L1, f[:, :6])
+    w2 = np.einsum("nij,nj->ni", pset.L2, f[:, 6:])
+    return {c: np.asarray(v, dtype=float) for c, v in _internal_columns(pset, f, w1, w2).items()}
+
+
