@@ -93,7 +93,9 @@ def express_in(p: LoadProblem, length_unit: float, **labels) -> LoadProblem:
 
 def length_units(ps: ProblemSet) -> np.ndarray | None:
     """Each instance's ``extra["length_unit"]`` (metres per unit), or None when every instance is in SI."""
-    if not len(ps) or not all("length_unit" in p.extra for p in ps):
+    if not len(ps) or (ps.columns is not None and "length_unit" not in ps.columns["extra"]):
+        return None
+    if ps.columns is None and not all("length_unit" in p.extra for p in ps):
         return None
     units = ps.extra_array("length_unit").astype(float).reshape(len(ps))
     return None if (units == 1.0).all() else units
