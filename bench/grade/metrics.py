@@ -151,12 +151,11 @@ def _row_max(a: np.ndarray, signed_zeros: bool = True, columns=None) -> np.ndarr
     maximum over the columns (a reduction along a short axis costs ten times more). The maximum of a row is
     unique but for the sign of a zero: where a row's maximum is zero and ``a`` may hold -0.0
     (``signed_zeros``), numpy's own reduction decides."""
-    columns = range(a.shape[1]) if columns is None else columns
     out = None
-    for j in columns:
+    for j in range(a.shape[1]) if columns is None else columns:
         out = a[:, j] if out is None else np.maximum(out, a[:, j])
-    if signed_zeros and (out == 0.0).any():
-        return a[:, columns].max(axis=1)
+    if signed_zeros and (out == 0.0).any():  # the layout of the reduced array matters: a[:, columns] as numpy makes it
+        return a.max(axis=1) if columns is None else a[:, columns].max(axis=1)
     return out
 
 
