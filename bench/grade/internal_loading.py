@@ -17,6 +17,7 @@ from ldbench.problems.sets import units as units_set
 from . import set_parts
 
 SQUEEZE_MIN_DISTANCE = 1e-12  # squeeze is NaN when the grasps are closer than this (m)
+BLOCK = 256  # instances per block where a (n, 12, 12) array would be made whole
 
 INTERNAL_COLUMNS = ("vs_force", "vs_torque", "ns_force", "ns_torque", "vl_tension", "vl_shear", "vl_torsion",
                     "vl_bending", "squeeze")
@@ -34,15 +35,15 @@ def virtual_masses(pset: problems.ProblemSet) -> np.ndarray:
     Erhart and Hirche's weighting of the non-squeezing generalized inverse, the object's mass m and inertia K
     about the CoM shared between virtual masses and inertias at the grasp points, d1 = ``virtual_mass_share``,
     d2 = 1 - d1. Positive semi-definite; ``L M* L^T`` is positive definite for every d1 in [0, 1]."""
-    d1 = virtual_mass_share(pset)
-    n = len(pset)
-    M = np.zeros((n, 12, 12))
+    return _virtual_masses(virtual_mass_share(pset), pset.mass, pset.inertia)
+
+
+def _virtual_masses(d1: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    M = np.zeros((len(d1), 12, 12))
     eye = np.eye(3)
-    for d, sl in ((d1, slice(0, 6)), (1.0 - d1, slice(6, 12))):
-        block = np.zeros((n, 6, 6))
-        block[:, :3, :3] = (d * pset.mass)[:, None, None] * eye
-        block[:, 3:, 3:] = d[:, None, None] * pset.inertia
-        M[:, sl, sl] = block
+    for d, k in ((d1, 0), (1.0 - d1, 6)):
+        M[:, k:k + 3, k:k + 3] = (d * mass)[:, None, None] * eye
+        M[:, k + 3:k + 6, k + 3:k + 6] = d[:, None, None] * inertia
     return M
 
 
@@ -59,14 +60,12 @@ def _midpoint_grasp_matrix(pset: problems.ProblemSet) -> np.ndarray:
     ``G_2 = [[R, 0], [R skew(d/2), R]]``, d = p2 - p1. T is invertible, so ``G f = T L f``."""
     R = _link_frame(pset)
     R = np.where(np.isfinite(R), R, np.eye(3))
-    S = _skew((pset.r1 - pset.r2) / 2.0)
+    RS = R @ _skew((pset.r1 - pset.r2) / 2.0)
     G = np.zeros((len(pset), 6, 12))
-    for sl, sign in ((slice(0, 6), -1.0), (slice(6, 12), 1.0)):
-        block = np.zeros((len(pset), 6, 6))
-        block[:, :3, :3] = R
-        block[:, 3:, :3] = sign * (R @ S)
-        block[:, 3:, 3:] = R
-        G[:, :, sl] = block
+    for k, sign in ((0, -1.0), (6, 1.0)):
+        G[:, :3, k:k + 3] = R
+        G[:, 3:, k:k + 3] = sign * RS
+        G[:, 3:, k + 3:k + 6] = R
     return G
 
 
@@ -95,7 +94,11 @@ def motion_part(pset: problems.ProblemSet, f) -> np.ndarray:
 def _motion_parts(pset: problems.ProblemSet) -> tuple[np.ndarray, ...]:
     """``G``, ``G M*``, the equilibrated ``G M* G^T`` and its scaling of ``motion_part`` (instance-only)."""
     G = _midpoint_grasp_matrix(pset)
-    GM = G @ virtual_masses(pset)                                   # (n, 6, 12)
+    d1, mass, inertia = virtual_mass_share(pset), pset.mass, pset.inertia
+    GM = np.empty((len(pset), 6, 12))
+    for a in range(0, len(pset), BLOCK):  # M* (n, 12, 12) a block at a time: the same products, less memory
+        b = a + BLOCK
+        np.matmul(G[a:b], _virtual_masses(d1[a:b], mass[a:b], inertia[a:b]), out=GM[a:b])
     A = GM @ np.swapaxes(G, 1, 2)                                   # G M* G^T, (n, 6, 6)
     scale = 1.0 / np.sqrt(np.einsum("nii->ni", A))                  # positive: G M* G^T is positive definite
     As = A * scale[:, :, None] * scale[:, None, :]
@@ -173,8 +176,9 @@ def _internal_columns(pset: problems.ProblemSet, f: np.ndarray, w1: np.ndarray, 
     out["vs_force"] = row_norm(h, 0, 3)
     out["vs_torque"] = row_norm(h, 3, 6)
     fi = f - motion_part(pset, f)
-    out["ns_force"] = np.maximum(row_norm(fi, 0, 3), row_norm(fi, 6, 9))
-    out["ns_torque"] = np.maximum(row_norm(fi, 3, 6), row_norm(fi, 9, 12))
+    squares = fi * fi
+    out["ns_force"] = np.maximum(np.sqrt(row_sum(squares, 0, 3)), np.sqrt(row_sum(squares, 6, 9)))
+    out["ns_torque"] = np.maximum(np.sqrt(row_sum(squares, 3, 6)), np.sqrt(row_sum(squares, 9, 12)))
     c = virtual_link_loads(pset, fi)
     out["vl_tension"] = c[:, 0]
     out["vl_shear"] = row_norm(c, 1, 3)
@@ -196,13 +200,18 @@ def _grasp_line(pset: problems.ProblemSet) -> tuple[np.ndarray, np.ndarray]:
     return u, dist > SQUEEZE_MIN_DISTANCE
 
 
-def row_norm(a: np.ndarray, start: int, stop: int) -> np.ndarray:
-    """(n,) ``np.linalg.norm(a[:, start:stop], axis=1)`` for 2 or 3 columns, summed column by column in the
-    order numpy's reduction takes them (the same bits), without a reduction along the short axis."""
-    total = a[:, start] * a[:, start]
+def row_sum(a: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """(n,) ``a[:, start:stop].sum(axis=1)`` for up to 7 columns, added column by column in the order numpy's
+    reduction adds them (the same bits), without a reduction along the short axis."""
+    total = a[:, start]
     for j in range(start + 1, stop):
-        total = total + a[:, j] * a[:, j]
-    return np.sqrt(total)
+        total = total + a[:, j]
+    return total
+
+
+def row_norm(a: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """(n,) ``np.linalg.norm(a[:, start:stop], axis=1)`` for up to 7 columns (``row_sum`` of the squares)."""
+    return np.sqrt(row_sum(a[:, start:stop] * a[:, start:stop], 0, stop - start))
 
 
 def internal_loading(pset: problems.ProblemSet, f) -> dict[str, np.ndarray]:

@@ -297,7 +297,9 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     f = batch.f
     if f.shape != (n, 12):
         raise ValueError(f"solutions: f has shape {f.shape}; the rule is ({n}, 12)")
-    status = np.asarray(batch.status).astype(str)
+    status = np.asarray(batch.status)
+    if status.dtype != object:  # a BatchSolution holds str objects, compared as they are
+        status = status.astype(str)
     out: dict[str, np.ndarray] = {}
     if n == 0:
         return {c: np.zeros(0, dtype=t) for c, t in METRIC_COLUMNS.items()}

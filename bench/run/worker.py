@@ -25,7 +25,7 @@ import warnings
 import numpy as np
 
 from ldbench import methods, problems
-from ldbench.bench.grade import invariance, metrics
+from ldbench.bench.grade import invariance, metrics, set_parts
 from ldbench.methods import BatchSolution, Method, Solution
 
 from . import results, timing
@@ -248,9 +248,10 @@ def rows_columns(pset: problems.ProblemSet, indices: np.ndarray, method: Method,
         out[:] = value
         return out
 
+    names, families = set_parts.part(pset, "labels", lambda: (pset.names.astype(object), pset.families.astype(object)))
     columns: dict[str, np.ndarray] = {
         "set": same(pset.name), "instance": np.asarray(indices, dtype=np.int64),
-        "name": pset.names.astype(object), "family": pset.families.astype(object),
+        "name": names, "family": families,
         "sweep": np.asarray(pset.sweep, dtype=float), "t": np.asarray(pset.t, dtype=float),
         "method": same(method.name), "params": same(results.params_json(method)),
         "method_key": same(method.key), "method_hash": same(hash_),
