@@ -39,12 +39,12 @@ def virtual_masses(pset: problems.ProblemSet) -> np.ndarray:
 
 
 def _virtual_masses(d1: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> np.ndarray:
-    M = np.zeros((len(d1), 12, 12))
-    eye = np.eye(3)
+    Mt = np.zeros((12, 12, len(d1)))  # instance index last: each block is copied in rows of n, not of 3
+    eye = np.eye(3)[:, :, None]
     for d, k in ((d1, 0), (1.0 - d1, 6)):
-        M[:, k:k + 3, k:k + 3] = (d * mass)[:, None, None] * eye
-        M[:, k + 3:k + 6, k + 3:k + 6] = d[:, None, None] * inertia
-    return M
+        Mt[k:k + 3, k:k + 3] = (d * mass) * eye
+        Mt[k + 3:k + 6, k + 3:k + 6] = d * inertia.transpose(1, 2, 0)
+    return np.ascontiguousarray(Mt.transpose(2, 0, 1))
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -61,12 +61,13 @@ def _midpoint_grasp_matrix(pset: problems.ProblemSet) -> np.ndarray:
     R = _link_frame(pset)
     R = np.where(np.isfinite(R), R, np.eye(3))
     RS = R @ _skew((pset.r1 - pset.r2) / 2.0)
-    G = np.zeros((len(pset), 6, 12))
+    Gt = np.zeros((6, 12, len(pset)))  # instance index last, as in _virtual_masses
+    Rt, RSt = R.transpose(1, 2, 0), RS.transpose(1, 2, 0)
     for k, sign in ((0, -1.0), (6, 1.0)):
-        G[:, :3, k:k + 3] = R
-        G[:, 3:, k:k + 3] = sign * RS
-        G[:, 3:, k + 3:k + 6] = R
-    return G
+        Gt[:3, k:k + 3] = Rt
+        Gt[3:, k:k + 3] = sign * RSt
+        Gt[3:, k + 3:k + 6] = Rt
+    return np.ascontiguousarray(Gt.transpose(2, 0, 1))
 
 
 def motion_part(pset: problems.ProblemSet, f) -> np.ndarray:
