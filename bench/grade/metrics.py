@@ -159,11 +159,11 @@ def _row_max(a: np.ndarray, signed_zeros: bool = True, columns=None) -> np.ndarr
     return out
 
 
-def _row_all(a: np.ndarray) -> np.ndarray:
-    """``a.all(axis=1)`` of a 2-d bool array, column by column."""
-    out = a[:, 0]
-    for j in range(1, a.shape[1]):
-        out = out & a[:, j]
+def _row_all(a: np.ndarray, columns=None) -> np.ndarray:
+    """``a[:, columns].all(axis=1)`` of a 2-d bool array (all columns by default), column by column."""
+    out = None
+    for j in range(a.shape[1]) if columns is None else columns:
+        out = a[:, j] if out is None else out & a[:, j]
     return out
 
 
@@ -179,25 +179,40 @@ def _inf_norm(a: np.ndarray) -> np.ndarray:
     return _row_max(np.abs(a), signed_zeros=False)  # |a| holds no -0.0
 
 
-def _box_bounds(lower: np.ndarray, upper: np.ndarray, idx: np.ndarray) -> tuple:
-    """The bounds on components ``idx``, their tolerances and whether any is a zero (instance-only)."""
-    lo, up = lower[:, idx], upper[:, idx]
-    return (lo, up, LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lo), LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(up),
-            np.array(bool((lo == 0.0).any() or (up == 0.0).any())))
+def _box_bounds(lower: np.ndarray, upper: np.ndarray) -> tuple:
+    """The tolerances of the bounds and whether any bound is a zero (instance-only)."""
+    return (LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lower), LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(upper),
+            np.array(bool((lower == 0.0).any() or (upper == 0.0).any())))
 
 
-def _box(f: np.ndarray, bounds: tuple, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _box(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Largest excess of f over its bounds on components ``idx`` (>= 0, NaN if f is NaN) and whether every
-    excess is within tolerance; ``bounds`` from ``_box_bounds``."""
-    lo, up, tol_lo, tol_up, zero_bound = bounds
-    fi = f[:, idx]
+    excess is within tolerance."""
     with np.errstate(invalid="ignore"):
-        below = lo - fi
-        above = fi - up
+        below = lower[:, idx] - f[:, idx]
+        above = f[:, idx] - upper[:, idx]
+        excess = np.maximum(np.maximum(below, above), 0.0)
+        ok = (below <= LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lower[:, idx])) & (
+            above <= LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(upper[:, idx]))
+    return _row_max(excess), _row_all(ok)
+
+
+def _boxes(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, bounds: tuple) -> tuple[np.ndarray, ...]:
+    """``_box`` on the force and on the torque components: viol_force, force_ok, viol_torque, torque_ok.
+
+    Without a zero bound, both at once over all 12 components (the same numbers: a difference is -0.0 only as
+    (-0.0) - (+0.0), so no maximum below meets a tie of +0.0 and -0.0 that the layout of its operands could
+    settle otherwise); with one, component group by component group as ``_box`` takes them."""
+    tol_lo, tol_up, zero_bound = bounds
+    if zero_bound:
+        return (*_box(f, lower, upper, FORCE), *_box(f, lower, upper, TORQUE))
+    with np.errstate(invalid="ignore"):
+        below = lower - f
+        above = f - upper
         excess = np.maximum(np.maximum(below, above), 0.0)
         ok = (below <= tol_lo) & (above <= tol_up)
-    # A difference is -0.0 only as (-0.0) - (+0.0): excess holds -0.0 only against a zero bound.
-    return _row_max(excess, signed_zeros=bool(zero_bound)), _row_all(ok)
+    return (_row_max(excess, False, FORCE), _row_all(ok, FORCE), _row_max(excess, False, TORQUE),
+            _row_all(ok, TORQUE))
 
 
 def _share_parts(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -325,14 +340,12 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     out["residual"] = np.maximum(out["res_force"] / floor_force, out["res_torque"] / floor_torque)
 
     lower, upper = pset.lower, pset.upper
-    bounds = set_parts.part(pset, "box", lambda: (_box_bounds(lower, upper, FORCE), _box_bounds(lower, upper, TORQUE),
-                                                  _utilisation_parts(lower, upper)))
-    out["viol_force"], box_force_ok = _box(f, bounds[0], FORCE)
-    out["viol_torque"], box_torque_ok = _box(f, bounds[1], TORQUE)
+    bounds = set_parts.part(pset, "box", lambda: (_box_bounds(lower, upper), _utilisation_parts(lower, upper)))
+    out["viol_force"], box_force_ok, out["viol_torque"], box_torque_ok = _boxes(f, lower, upper, bounds[0])
     out["viol_joint"], out["tau_ratio"], out["tau_effort"], joint_ok = _joint_metrics(pset, f)
     limited_joints = set_parts.part(pset, "limited_joints", lambda: set_parts.limited_joints(pset))
     finite = _row_all(np.isfinite(f))
-    out["utilisation"] = np.fmax(_box_utilisation(f, lower, upper, bounds[2], finite),
+    out["utilisation"] = np.fmax(_box_utilisation(f, lower, upper, bounds[1], finite),
                                  np.where(limited_joints, out["tau_ratio"], np.nan))
     box_ok = box_force_ok & box_torque_ok
     contact = contact_metrics.contact_conditions(pset, f, LIMIT_ABS_TOL, LIMIT_REL_TOL)
