@@ -321,3 +321,31 @@ def test_row_max_is_numpys_reduction_bit_for_bit_signed_zeros_included(width):
     assert same_bits(metrics._row_max(a, True, cols), a[:, cols].max(axis=1))
     b = rng.uniform(size=(50, width)) < 0.5
     assert same_bits(metrics._row_all(b), b.all(axis=1)) and same_bits(metrics._row_any(b), b.any(axis=1))
+
+
+def test_bounds_that_are_zero_or_exclude_zero_keep_their_bits():
+    # zero bounds of both signs (where -0.0 can reach a maximum) and bounds that exclude 0 (utilisation inf)
+    base = problems.get_slice("random", 0, 120, size=120)
+    cols = {k: v for k, v in base.to_columns().items()}
+    lower, upper = np.array(cols["lower"]), np.array(cols["upper"])
+    lower[::3, 2], upper[1::3, 7] = -0.0, 0.0
+    lower[2::5, 8] = 0.5 * np.minimum(upper[2::5, 8], 1.0)
+    upper[3::5, 1] = -0.5 * np.minimum(-lower[3::5, 1], 1.0)
+    cols.update(lower=lower, upper=upper)
+    pset = problems.ProblemSet.from_arrays("bounds", cols)
+    for m in METHODS:
+        sol = methods.get(m).solve_batch(base)
+        for answers in (sol, edge_answers(pset, sol.f)):
+            ref = synthetic_reference(pset, sol.f)
+            got, want = metrics.evaluate_arrays(pset, answers, ref, methods.get(m)), plain_evaluate(pset, answers, ref, methods.get(m))
+            assert not [c for c in got if not same_bits(got[c], want[c])]
+    assert np.isinf(got["utilisation"]).any() and (got["viol_force"] == 0).any()
+
+
+def test_kept_parts_stay_within_their_byte_budget(monkeypatch):
+    monkeypatch.setattr(set_parts, "KEEP_BYTES", 1)
+    sets = [problems.get_slice("random", 0, 40, size=40), problems.get_slice("random", 0, 40, size=40)]
+    sol = methods.get("pinv").solve_batch(sets[0])
+    for s in sets:
+        metrics.evaluate_arrays(s, sol)
+    assert len(set_parts._CACHE) == 1  # only the set graded last

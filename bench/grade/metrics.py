@@ -264,15 +264,15 @@ def _box_utilisation(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, parts:
     excludes 0 (``upper_j <= 0`` or ``lower_j >= 0``, beyond the tolerance of ``within_limits``); NaN where the
     instance has no finite bound or f is NaN."""
     parts = _utilisation_parts(lower, upper) if parts is None else parts
-    up_side, lo_side, zero_up, zero_lo, tol_up, tol_lo, bounded = parts
+    up_side, lo_side, zero_up, zero_lo, bounded = parts
     with np.errstate(invalid="ignore", divide="ignore"):
         up = np.where(up_side, f / upper, -np.inf)
         lo = np.where(lo_side, f / lower, -np.inf)
-        broken = None
-        if zero_up.any():
-            broken = zero_up & (f - upper > tol_up)
-        if zero_lo.any():
-            broken_lo = zero_lo & (lower - f > tol_lo)
+        broken = None  # bounds that exclude 0 are rare: their masks are kept only where they occur
+        if zero_up is not None:
+            broken = zero_up & (f - upper > LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(upper))
+        if zero_lo is not None:
+            broken_lo = zero_lo & (lower - f > LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lower))
             broken = broken_lo if broken is None else broken | broken_lo
     util = np.maximum(_row_max(np.maximum(up, lo)), 0.0)
     if broken is not None:
@@ -282,11 +282,11 @@ def _box_utilisation(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, parts:
 
 
 def _utilisation_parts(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The masks and tolerances of ``_box_utilisation`` (instance-only): the sides a ratio is taken on, the
-    finite bounds that exclude 0 and their tolerances, and whether an instance has a finite bound."""
+    """The masks of ``_box_utilisation`` (instance-only): the sides a ratio is taken on, the finite bounds
+    that exclude 0 (None where there is none), and whether an instance has a finite bound."""
+    zero_up, zero_lo = np.isfinite(upper) & (upper <= 0), np.isfinite(lower) & (lower >= 0)
     return (np.isfinite(upper) & (upper > 0), np.isfinite(lower) & (lower < 0),
-            np.isfinite(upper) & (upper <= 0), np.isfinite(lower) & (lower >= 0),
-            LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(upper), LIMIT_ABS_TOL + LIMIT_REL_TOL * np.abs(lower),
+            zero_up if zero_up.any() else None, zero_lo if zero_lo.any() else None,
             (np.isfinite(lower) | np.isfinite(upper)).any(axis=1))
 
 

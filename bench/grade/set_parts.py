@@ -24,6 +24,7 @@ import numpy as np
 from ldbench import problems
 
 KEEP = 4  # sets whose parts are kept: a piece, its SI copy (the `units` set) and the next piece's
+KEEP_BYTES = 256 * 2**20  # and no more than this in all, but for the set graded last (about 2 KB an instance)
 
 _CACHE: "OrderedDict[int, tuple[weakref.ref, dict]]" = OrderedDict()
 _LOCK = threading.Lock()  # a Dask worker grades in threads
@@ -39,9 +40,19 @@ def parts(pset: problems.ProblemSet) -> dict:
             return entry[1]
         kept: dict = {}
         _CACHE[key] = (weakref.ref(pset), kept)
-        while len(_CACHE) > KEEP:
+        while len(_CACHE) > KEEP or (len(_CACHE) > 1 and sum(_nbytes(e[1]) for e in _CACHE.values()) > KEEP_BYTES):
             _CACHE.popitem(last=False)
         return kept
+
+
+def _nbytes(value) -> int:
+    if isinstance(value, np.ndarray):
+        return value.nbytes
+    if isinstance(value, (tuple, list)):
+        return sum(_nbytes(v) for v in value)
+    if isinstance(value, dict):
+        return sum(_nbytes(v) for v in value.values())
+    return 0
 
 
 def _read_only(value):
