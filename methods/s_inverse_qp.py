@@ -225,7 +225,8 @@ class SInverseQP(Method):
             return BatchSolution(np.zeros((0, 12)), np.zeros(0, dtype=object))
         if ps.has_contacts:
             return self._solve_rows_batch(ps)
-        with_arms = self._torque and any(map(_arms_of, ps.problems))
+        # a set kept as columns has arms on every instance or on none (no instance view is made here)
+        with_arms = self._torque and (ps.has_arms if ps.columns is not None else any(map(_arms_of, ps.problems)))
         if with_arms:
             try:
                 arrays = [ps.arm_array(k) for k in ("J1", "J2", "bias1", "bias2", "tau_max1", "tau_max2")]

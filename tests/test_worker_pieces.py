@@ -61,3 +61,40 @@ def test_dask_local_cluster_gives_the_rows_of_the_serial_executor(tmp_path):
     dask = loop.run(config, tmp_path / "dask", executor="dask", jobs=2, progress=False, note=lambda t: None)
     assert dask.results.run["executor"] == "dask"
     pd.testing.assert_frame_equal(_rows(serial), _rows(dask))
+
+
+def test_a_free_worker_takes_a_piece_of_a_payload_it_had_else_one_no_other_worker_had():
+    from collections import deque
+
+    from ldbench.bench.run.executors import _pick, _Worker
+
+    def call(payload):
+        return (plan.Task("solve", "s", "m", 0, "m", "h", payload, "t", np.arange(1), 1), None, (), None)
+
+    queue = deque(enumerate([call(0), call(0), call(1), call(1), call(2)]))
+    a, b = _Worker(None, None, None), _Worker(None, None, None)
+    a.recent.append(0)
+    assert _pick(queue, b, [a])[1][0].payload == 1       # payload 0 is a's: b starts payload 1
+    b.recent.append(1)
+    assert _pick(queue, a, [b])[1][0].payload == 0       # a goes on with its own payload
+    assert _pick(queue, b, [a])[1][0].payload == 1
+    assert _pick(queue, b, [a])[1][0].payload == 2       # none of b's left: one no other worker had, not a's
+    b.recent.append(2)
+    assert _pick(queue, b, [a])[1][0].payload == 0       # only a's left: the first queued, rather than idle
+    assert not queue
+
+
+def test_a_bounded_cache_forgets_its_oldest_entries_past_its_count_or_its_budget():
+    cache = plan.BoundedCache(3, 10, len)
+    for k, value in enumerate(["aaaa", "bbbb", "cc", "dd"]):
+        cache[k] = value
+    assert list(cache) == [1, 2, 3]          # 16 > 10: the oldest went, then 3 entries hold 8
+    cache[4] = "e" * 50
+    assert list(cache) == [4]                # the newest is kept even over the budget
+
+
+def test_a_set_kept_as_columns_is_cut_into_index_arrays_whose_rows_are_its_runs():
+    rnd = problems.get_set("random", size=10)
+    chunks = plan.chunk_runs(rnd, 4)
+    assert [c.shape for c in chunks] == [(4, 1), (4, 1), (2, 1)]
+    assert np.concatenate([np.concatenate(c) for c in chunks]).tolist() == list(range(10))

@@ -120,7 +120,7 @@ def write_solutions(rd: results.RunDirectory, current: dict[tuple[str, str], str
     count = [0]
 
     def write(tmp: Path) -> None:
-        with pq.ParquetWriter(tmp, schema) as writer:
+        with pq.ParquetWriter(tmp, schema, **results.parquet_options(schema)) as writer:
             buffer: list[pa.Table] = []
             buffered = 0
 

@@ -120,6 +120,34 @@ class _Worker:
     beat: Any
     busy: tuple | None = None  # (i, call) in progress
     partial: dict = field(default_factory=dict)  # rows the worker sent for the piece in progress
+    recent: deque = field(default_factory=lambda: deque(maxlen=AFFINITY))  # payloads it had last
+
+
+AFFINITY = 4   # payloads a worker is taken to keep (``worker._GRADING``, ``plan._BUILT`` keep at least as many)
+LOOKAHEAD = 64  # queued pieces looked at when one is chosen for a worker
+
+
+def _pick(queue: deque, w: _Worker, others: list[_Worker]) -> tuple:
+    """The next piece for ``w``: among the first ``LOOKAHEAD`` queued, one of a payload ``w`` had last (its
+    unpickled grading copy, or the instances and reference it built, are still there), else one of a
+    payload no other worker has had, else the first. The methods of one piece so go to one worker, which
+    builds (``plan.built_payload``) and unpickles the piece once instead of once per worker."""
+    taken = {p for o in others for p in o.recent}
+    fallback = None
+    for k, (i, call) in enumerate(queue):
+        if k >= LOOKAHEAD:
+            break
+        payload = call[0].payload
+        if payload in w.recent:
+            fallback = k
+            break
+        if fallback is None and payload not in taken:
+            fallback = k
+    k = fallback or 0
+    queue.rotate(-k)
+    item = queue.popleft()
+    queue.rotate(k)
+    return item
 
 
 class _Process:
@@ -250,7 +278,10 @@ class _Process:
         while queue or any(w.busy for w in self.pool):
             for w in self.pool:
                 if w.busy is None and queue:
-                    i, call = queue.popleft()
+                    i, call = _pick(queue, w, [o for o in self.pool if o is not w])
+                    if call[0].payload in w.recent:
+                        w.recent.remove(call[0].payload)
+                    w.recent.append(call[0].payload)
                     if i not in dispatched and before is not None:
                         call = (before(call[0]), *call[1:])
                     dispatched.add(i)

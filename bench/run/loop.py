@@ -188,7 +188,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
     (``build``, ``reference``, ``compile``, ``accuracy``, ``timing``, ``combine``, then ``done``), for ``ldbench scale``.
     ``batch=False`` solves every piece call by call (the rows are the same; ``ldbench scale`` and the tests
     compare the two paths). ``worker_pieces``: the workers build the sets' pieces and their reference
-    (default: with ``dask``, for sets that can be built piece by piece, when timing and invariance are off).
+    (default: with ``process`` and ``dask``, for sets that can be built piece by piece, when timing and
+    invariance are off).
     """
     say = note or (lambda text: print(text, file=sys.stderr))
     kind = executor or config.executor or DEFAULT_EXECUTOR
@@ -244,9 +245,10 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
             raise ConfigError(f"--out {str(rd.path)!r} holds a run already; use --resume or another directory")
         info = {"format": "ldbench-run-1", "identity": identity}
     rd.create()
-    # With dask, the workers build the pieces of a set that can be built piece by piece, and compute their
-    # share of its reference; the timing and invariance samples need the instances in the driver.
-    pieces = kind == "dask" if worker_pieces is None else worker_pieces
+    # With a pool of workers (process, dask), the workers build the pieces of a set that can be built piece
+    # by piece, and compute their share of its reference; the timing and invariance samples need the
+    # instances in the driver.
+    pieces = kind in ("process", "dask") if worker_pieces is None else worker_pieces
     pieces = pieces and not config.timing.enabled and not config.invariance.enabled
     plan = make_plan(config, plugins, note=say, timer=durations, phase=phase, worker_pieces=pieces)
     prov = results.provenance()
@@ -318,7 +320,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                         rd.write_chunk("solutions" if res.kind == "solve" else "invariance", res.frame)
                         if res.kind == "solve":
                             streaks[(task.set, task.key)] = res.streak
-                            if (np.asarray(res.frame["status"]) == "timeout").any():
+                            if (np.asarray(res.frame["status"], dtype=object) == "timeout").any():
                                 timed_out.add((task.set, task.key))
                         spent(task, res.seconds)
                     bar.update(task.units)

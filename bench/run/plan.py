@@ -172,10 +172,11 @@ def _same_configuration(a: Method, b: Method) -> bool:
 def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarray]]:
     """The set cut into chunks of runs (index arrays solved in order with ``reset`` before each run):
     every instance its own run, or for a trajectory set every trajectory; a chunk holds whole runs, up to
-    ``chunk_size`` instances (a longer trajectory is one chunk by itself)."""
-    if isinstance(pset, PieceSet):
-        return [[np.array([i]) for i in range(a, min(a + chunk_size, len(pset)))]
-                for a in range(0, len(pset), chunk_size)]
+    ``chunk_size`` instances (a longer trajectory is one chunk by itself). Where every instance is its own
+    run, a chunk is one (k, 1) index array, whose rows are its runs (no Python object per instance)."""
+    if isinstance(pset, PieceSet) or (pset.columns is not None and not pset.is_trajectory):
+        # every instance its own run: one (k, 1) array per chunk, whose rows are the runs
+        return [np.arange(a, min(a + chunk_size, len(pset))).reshape(-1, 1) for a in range(0, len(pset), chunk_size)]
     if pset.is_trajectory:
         runs = [idx for _, idx in pset.trajectories()]
     else:
@@ -289,7 +290,10 @@ DERIVED = tuple(k for k, v in vars(problems.LoadProblem).items() if isinstance(v
 def _derived(pset: problems.ProblemSet) -> problems.ProblemSet:
     """``pset`` with every cached property of its instances (``L1, L2, L, N, Y``) computed, so that they
     travel with the instances: computed once here instead of once per method in every method's copy, and
-    already part of the fingerprint a method's copy is compared with."""
+    already part of the fingerprint a method's copy is compared with. A set kept as columns travels as its
+    columns alone (its instances are views made on demand where they are used), so it is left as it is."""
+    if pset.columns is not None:
+        return pset
     for p in pset:
         for name in DERIVED:
             getattr(p, name)
@@ -340,7 +344,7 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
     process of an earlier run); the methods of ``per_call`` (``(set, method_key)``) do not use ``solve_batch``, nor any method with ``batch=False``."""
     config = plan.config
     forced = forced or {}
-    done_rows = rd.done_keys("solutions")
+    done_rows = _done_instances(rd)
     done_inv = rd.done_keys("invariance")
     done_timing = rd.done_keys("timings")
     blobs: dict[int, bytes] = {}
@@ -355,14 +359,17 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
             idx = np.concatenate(runs)
             todo_by_method = []
             for pm in planned:
-                todo = np.array([k for k, i in enumerate(idx) if (name, int(i), pm.key, pm.hash) not in done_rows],
-                                dtype=int)
+                done = done_rows.get((name, pm.key, pm.hash))
+                todo = np.arange(len(idx)) if done is None else np.flatnonzero(~np.isin(idx, done))
                 if len(todo):
                     todo_by_method.append((pm, todo))
             if not todo_by_method:
                 continue
-            position = {int(i): k for k, i in enumerate(idx)}
-            local_runs = [np.array([position[int(i)] for i in run]) for run in runs]
+            if isinstance(runs, np.ndarray):  # one instance per run, in order
+                local_runs = np.arange(len(idx)).reshape(-1, 1)
+            else:
+                position = {int(i): k for k, i in enumerate(idx)}
+                local_runs = [np.array([position[int(i)] for i in run]) for run in runs]
             bid = len(blobs)
             if isinstance(pset, PieceSet):  # a recipe of a few bytes, not the instances
                 recipe = (name, pset.options, int(idx[0]), int(idx[-1]) + 1)
@@ -374,8 +381,9 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
             for pm, todo in todo_by_method:
                 task = Task("solve", name, pm.spec, pm.index, pm.key, pm.hash, bid, token, todo, len(todo),
                             instances=idx, batch=batch and (name, pm.key) not in per_call)
-                task.forced = {k: (*forced[(name, int(idx[k]), pm.key, pm.hash)], None, None, np.nan) for k in todo
-                               if (name, int(idx[k]), pm.key, pm.hash) in forced}
+                if forced:
+                    task.forced = {k: (*forced[(name, int(idx[k]), pm.key, pm.hash)], None, None, np.nan)
+                                   for k in todo if (name, int(idx[k]), pm.key, pm.hash) in forced}
                 solve_calls.append((task, None))
         if config.invariance.enabled:
             sample = invariance.sample_indices(len(pset), config.invariance.sample)
@@ -407,7 +415,30 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
     return solve_calls, inv_calls, timing_calls, blobs
 
 
-_BUILT: dict[tuple[str, int], bytes] = {}
+def _done_instances(rd: results.RunDirectory) -> dict[tuple[str, str, str], np.ndarray]:
+    """The instances with a solution row already, per (set, method_key, method_hash)."""
+    done: dict[tuple[str, str, str], list] = {}
+    for s, i, key, hash_ in rd.done_keys("solutions"):
+        done.setdefault((s, key, hash_), []).append(i)
+    return {k: np.asarray(v, dtype=np.int64) for k, v in done.items()}
+
+
+class BoundedCache(dict):
+    """A dict that forgets its oldest entries once it holds more than ``entries`` of them or more than
+    ``budget`` in ``size(value)`` (the newest entry is always kept): what a worker keeps of the pieces it
+    had, so that its memory is bounded by the pieces' size, not by the run."""
+
+    def __init__(self, entries: int, budget: float, size: Callable[[Any], float]) -> None:
+        super().__init__()
+        self.entries, self.budget, self.size = entries, budget, size
+
+    def __setitem__(self, key, value) -> None:
+        super().__setitem__(key, value)
+        while len(self) > 1 and (len(self) > self.entries or sum(map(self.size, self.values())) > self.budget):
+            self.pop(next(iter(self)))
+
+
+_BUILT = BoundedCache(4, 32 * 2**20, len)  # built payloads (pickled), at most 32 MB of them
 
 
 def built_payload(task: Task, blob: bytes) -> bytes:
@@ -424,7 +455,5 @@ def built_payload(task: Task, blob: bytes) -> bytes:
     pset = _derived(problems.get_slice(name, start, stop, **options))
     ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
     built = pickle.dumps(Payload(pset, payload.indices, payload.runs, ref), protocol=pickle.HIGHEST_PROTOCOL)
-    if len(_BUILT) >= 4:
-        _BUILT.pop(next(iter(_BUILT)))
     _BUILT[key] = built
     return built

@@ -128,6 +128,13 @@ def table_of(data: pd.DataFrame | dict[str, np.ndarray], kind: str) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=arrow_schema(columns))
 
 
+def parquet_options(schema: pa.Schema) -> dict:
+    """How the run's parquet files are written: dictionary encoding for the text columns only (a float column
+    almost never repeats, and trying costs three times the write) and snappy compression."""
+    text = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
+    return {"use_dictionary": text, "compression": "snappy"}
+
+
 def _write_atomic(path: Path, write) -> None:
     tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
     write(tmp)
@@ -137,7 +144,7 @@ def _write_atomic(path: Path, write) -> None:
 def write_parquet(path: Path, frame: pd.DataFrame | dict[str, np.ndarray], kind: str) -> None:
     """Write ``frame`` (a DataFrame or a dict of columns, conformed to the schema of ``kind``) atomically."""
     table = table_of(frame, kind)
-    _write_atomic(Path(path), lambda tmp: pq.write_table(table, tmp))
+    _write_atomic(Path(path), lambda tmp: pq.write_table(table, tmp, **parquet_options(table.schema)))
 
 
 def write_json(path: Path, data: dict) -> None:
@@ -237,8 +244,10 @@ class RunDirectory:
         self._next += 1
         return n
 
-    def write_chunk(self, kind: str, frame: pd.DataFrame | dict[str, np.ndarray]) -> Path:
-        table = table_of(frame, kind)
+    def write_chunk(self, kind: str, frame: pd.DataFrame | dict[str, np.ndarray] | pa.Table) -> Path:
+        """Publish a chunk of ``kind`` (an arrow table of the kind's schema as it is, else conformed to it)."""
+        table = frame if isinstance(frame, pa.Table) and frame.schema.equals(arrow_schema(SCHEMAS[kind])) \
+            else table_of(frame, kind)
         tmp = self.chunks / f".tmp-{os.getpid()}-{kind}.arrow"
         try:
             feather.write_feather(table, tmp, compression="uncompressed")
@@ -384,7 +393,8 @@ class RunDirectory:
     def finish(self, kind: str, data: pa.Table | pd.DataFrame) -> None:
         """Write the final file of ``kind`` (atomically)."""
         table = data if isinstance(data, pa.Table) else table_of(data, kind)
-        self._write_atomic(self.path / KINDS[kind], lambda tmp: pq.write_table(table, tmp))
+        options = parquet_options(table.schema)
+        self._write_atomic(self.path / KINDS[kind], lambda tmp: pq.write_table(table, tmp, **options))
 
     def remove_chunks(self) -> None:
         """Remove the chunks (and chunks set aside as damaged) once the final files hold every row."""

@@ -31,10 +31,11 @@ from ldbench.methods import BatchSolution, Method, Solution
 from . import results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
-from .plan import Blob, Streak, Task, TaskResult, TimingPayload, built_payload
+from .plan import Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
 
 _WORKER_METHODS: dict[tuple[tuple[str, ...], str, int, str], Method] = {}
-_GRADING: dict[tuple[str, int], object] = {}
+# grading copies of the pieces a worker had last: at most 16, of at most 20,000 instances together
+_GRADING = BoundedCache(16, 20_000, lambda entry: len(entry[0].pset))
 
 # In a worker of the ``process`` executor: the heartbeat the main process's watchdog reads (``guard``).
 HEARTBEAT = None
@@ -81,8 +82,6 @@ def _grading_copy(task: Task, blob: bytes):
     if entry is None:
         payload = pickle.loads(blob)
         entry = payload, _Prints(payload.pset)
-        if len(_GRADING) >= 16:
-            _GRADING.pop(next(iter(_GRADING)))
         _GRADING[key] = entry
     return entry
 
@@ -153,7 +152,7 @@ def solve_runs(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray]
     rows = _Rows(n, report)
     wanted = np.zeros(n, dtype=bool)
     wanted[np.arange(n) if todo is None else np.asarray(todo, dtype=int)] = True
-    watch = Watch(pset.problems, [i for i in np.flatnonzero(wanted) if int(i) not in forced], prints)
+    watch = Watch(pset, [i for i in np.flatnonzero(wanted) if int(i) not in forced], prints)
     altered: set[int] = set()
     current = [-1]
     raised: dict[int, list[str]] = {}
@@ -324,7 +323,8 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
         pset, sol = pset[todo], _take(sol, todo)
         if ref is not None:
             ref = ref.take(todo)
-    frame = rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref)
+    # an arrow table made here, where the pieces run side by side, so that the main process only writes it
+    frame = results.table_of(rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref), "solutions")
     return TaskResult(task.kind, frame, task.units, 0.0, streak=streak)
 
 
