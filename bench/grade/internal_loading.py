@@ -39,12 +39,22 @@ def virtual_masses(pset: problems.ProblemSet) -> np.ndarray:
 
 
 def _virtual_masses(d1: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> np.ndarray:
-    Mt = np.zeros((12, 12, len(d1)))  # instance index last: each block is copied in rows of n, not of 3
-    eye = np.eye(3)[:, :, None]
-    for d, k in ((d1, 0), (1.0 - d1, 6)):
-        Mt[k:k + 3, k:k + 3] = (d * mass) * eye
-        Mt[k + 3:k + 6, k + 3:k + 6] = d * inertia.transpose(1, 2, 0)
-    return np.ascontiguousarray(Mt.transpose(2, 0, 1))
+    eye, d2 = np.eye(3), 1.0 - d1
+    return _assemble((12, 12), {(0, 0): (d1 * mass)[:, None, None] * eye, (3, 3): d1[:, None, None] * inertia,
+                                (6, 6): (d2 * mass)[:, None, None] * eye, (9, 9): d2[:, None, None] * inertia})
+
+
+def _assemble(shape: tuple[int, int], blocks: dict) -> np.ndarray:
+    """(n, rows, cols) with each (n, h, w) array of ``blocks`` (keyed by its top-left corner) in place and +0.0
+    elsewhere, entry by entry over all instances (placing a small block at once costs a loop of 3 per row)."""
+    n = len(next(iter(blocks.values())))
+    rows, cols = shape
+    out = np.zeros((n, rows * cols))
+    for (r, c), block in blocks.items():
+        for i in range(block.shape[1]):
+            for j in range(block.shape[2]):
+                out[:, (r + i) * cols + c + j] = block[:, i, j]
+    return out.reshape(n, rows, cols)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -61,13 +71,7 @@ def _midpoint_grasp_matrix(pset: problems.ProblemSet) -> np.ndarray:
     R = _link_frame(pset)
     R = np.where(np.isfinite(R), R, np.eye(3))
     RS = R @ _skew((pset.r1 - pset.r2) / 2.0)
-    Gt = np.zeros((6, 12, len(pset)))  # instance index last, as in _virtual_masses
-    Rt, RSt = R.transpose(1, 2, 0), RS.transpose(1, 2, 0)
-    for k, sign in ((0, -1.0), (6, 1.0)):
-        Gt[:3, k:k + 3] = Rt
-        Gt[3:, k:k + 3] = sign * RSt
-        Gt[3:, k + 3:k + 6] = Rt
-    return np.ascontiguousarray(Gt.transpose(2, 0, 1))
+    return _assemble((6, 12), {(0, 0): R, (3, 0): -1.0 * RS, (3, 3): R, (0, 6): R, (3, 6): 1.0 * RS, (3, 9): R})
 
 
 def motion_part(pset: problems.ProblemSet, f) -> np.ndarray:
