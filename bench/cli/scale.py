@@ -34,7 +34,8 @@ BATCH_METHODS = ("s-inverse", "pinv", "s-inverse-qp")
 PER_CALL_METHOD = "qp-qpsolvers"
 CAP = 10_000
 SAMPLE_S = 0.05
-PHASES = ("build", "reference", "compile", "accuracy", "combine")
+PHASES = ("build", "reference", "compile", "workers", "accuracy", "combine")
+PIECE = 10_000  # the largest piece of work (instances); smaller sets are cut into 4 pieces per worker
 
 
 # --- resident memory of a process tree (Linux /proc) ----------------------------------------------------------
@@ -127,7 +128,7 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
         total = time.perf_counter() - t0
     d = outcome.durations
     seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "compile": d.get("compile_s"),
-               "accuracy": d.get("solve_s"),
+               "workers": d.get("workers_s"), "accuracy": d.get("solve_s"),
                "combine": d.get("combine_s")}
     return {"size": size, "methods": methods, "rows": outcome.results.rows,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,
@@ -142,11 +143,18 @@ def _child(argv: list[str]) -> int:
     return 0
 
 
+def piece_size(size: int, jobs: int | None) -> int:
+    """Instances per piece of work: ``PIECE``, or fewer, so that every worker gets about four pieces."""
+    workers = jobs or os.cpu_count() or 1
+    return max(1, min(PIECE, -(-size // (4 * workers))))
+
+
 def _run_fresh(size: int, methods: list[str], args, work: Path) -> dict:
     """``measure`` in a new Python process with a reference cache of its own (so nothing is cached)."""
     tag = f"{size}-{len(list(work.iterdir()))}"
     spec = {"size": size, "methods": methods, "executor": args.executor, "jobs": args.jobs,
-            "out": str(work / f"run-{tag}"), "chunk_size": args.chunk_size, "result": str(work / f"result-{tag}.json")}
+            "out": str(work / f"run-{tag}"), "chunk_size": args.chunk_size or piece_size(size, args.jobs),
+            "result": str(work / f"result-{tag}.json")}
     env = dict(os.environ, LDBENCH_CACHE=str(work / f"cache-{tag}"))
     code = ("import sys; from ldbench.bench.cli.scale import _child; sys.exit(_child(sys.argv[1:]))")
     proc = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], env=env)
@@ -181,6 +189,8 @@ def cmd_scale(args: argparse.Namespace) -> int:
     for n in sizes:
         if n < 1:
             raise ConfigError(f"--sizes {n!r} breaks the rule size >= 1")
+    if args.chunk_size is not None and args.chunk_size < 1:
+        raise ConfigError(f"--chunk-size {args.chunk_size!r} breaks the rule chunk size >= 1")
     if args.cap < 1:
         raise ConfigError(f"--cap {args.cap!r} breaks the rule cap >= 1")
     batch = list(args.methods or BATCH_METHODS)
@@ -203,7 +213,8 @@ def cmd_scale(args: argparse.Namespace) -> int:
                 rows += rows_of(res, args.per_call, note)
     print(_table(rows, HEADER))
     print(f"\n(ldbench scale --sizes {' '.join(str(n) for n in sizes)} --executor {args.executor}"
-          + (f" --jobs {args.jobs}" if args.jobs else "") + f" --chunk-size {args.chunk_size}; {os.cpu_count()} CPUs; "
+          + (f" --jobs {args.jobs}" if args.jobs else "")
+          + (f" --chunk-size {args.chunk_size}" if args.chunk_size else "") + f"; {os.cpu_count()} CPUs; "
           "peak RSS = the run's process and its workers together)")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
@@ -235,7 +246,8 @@ def add_cli(sub) -> None:
     p.add_argument("--cap", type=_size, default=CAP, help=f"instances of the per-call method's sample (default {CAP})")
     p.add_argument("--executor", default="process", choices=("serial", "process", "dask"))
     p.add_argument("--jobs", type=int, metavar="N", help="workers (default: the machine's cores)")
-    p.add_argument("--chunk-size", type=int, default=250, metavar="K", help="instances per piece of work")
+    p.add_argument("--chunk-size", type=int, metavar="K",
+                   help=f"instances per piece of work (default: {PIECE}, or fewer so that each worker gets four)")
     p.add_argument("--workdir", metavar="DIR", help="where the runs are written (default: a temporary directory)")
     p.add_argument("--json", metavar="FILE", help="also write the measurements as JSON")
     p.set_defaults(handler=cmd_scale)

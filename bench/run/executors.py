@@ -93,6 +93,9 @@ def _pool_worker(conn, beat, parent: int) -> None:
             return
         if message is None:
             return
+        if message[0] == "warm":
+            conn.send((-1, "ready", worker.warm(*message[1:])))
+            continue
         i, (task, blob, plugins, limits) = message
         report = (lambda rows, i=i: conn.send((i, "partial", rows))) if task.kind == "solve" else None
         try:
@@ -214,6 +217,32 @@ class _Process:
 
     def put(self, blob: bytes) -> bytes:
         return blob
+
+    def start(self, plugins: tuple[str, ...] = (), specs: list[tuple[str, int, str]] = ()) -> list[str]:
+        """Start the pool and have each worker build the planned methods and warm them up
+        (``worker.warm``: imports, compiled kernels) before any piece is timed against a limit; returns what
+        failed (the pieces then meet the same error in their rows). A worker that dies meanwhile is replaced."""
+        from multiprocessing.connection import wait as wait_for
+
+        self.pool += [self._start() for _ in range(self.workers - len(self.pool))]
+        waiting = []
+        for w in self.pool:
+            try:
+                w.conn.send(("warm", plugins, list(specs)))
+                waiting.append(w)
+            except (OSError, BrokenPipeError):
+                self._replace(w)
+        failed: list[str] = []
+        while waiting:
+            ready = set(wait_for([w.conn for w in waiting] + [w.process.sentinel for w in waiting]))
+            for w in [w for w in waiting if w.conn in ready or w.process.sentinel in ready]:
+                waiting.remove(w)
+                try:
+                    _, _, problems_found = w.conn.recv()
+                    failed += [f for f in problems_found if f not in failed]
+                except (EOFError, OSError):
+                    self._replace(w)
+        return failed
 
     def _receive(self, w: _Worker):
         """Drain w's pipe: ("ok", result) / ("error", exc) when the piece ended, ("died", None) when the

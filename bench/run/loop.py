@@ -185,7 +185,8 @@ def run(config: RunConfig, out: str | Path | None = None, *, resume: bool = Fals
     that exist. ``progress``: None shows a bar when stderr is a terminal, True always, False never.
     Raises ``ResultsError`` (a ``ConfigError``) when the directory is in use by another run, damaged, or
     cannot be written; whatever was written before stays. ``phase(name)`` is called as each phase starts
-    (``build``, ``reference``, ``compile``, ``accuracy``, ``timing``, ``combine``, then ``done``), for ``ldbench scale``.
+    (``build``, ``reference``, ``compile``, ``workers`` (a pool started and its methods warmed up), ``accuracy``,
+    ``timing``, ``combine``, then ``done``), for ``ldbench scale``.
     ``batch=False`` solves every piece call by call (the rows are the same; ``ldbench scale`` and the tests
     compare the two paths). ``worker_pieces``: the workers build the sets' pieces and their reference
     (default: with ``process`` and ``dask``, for sets that can be built piece by piece, when timing and
@@ -299,6 +300,13 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
 
     try:
         with make_executor(kind, jobs, scheduler, limits, record) as ex:
+            if (solve_calls or inv_calls) and hasattr(ex, "start"):
+                phase("workers")
+                t0 = time.perf_counter()
+                specs = list(dict.fromkeys((m.spec, m.index, m.hash) for m in plan.methods))
+                for line in ex.start(plan.plugins, specs):
+                    say(f"ldbench: warm-up in a worker failed ({line}); its calls compile on first use")
+                durations["workers_s"] = time.perf_counter() - t0
             if solve_calls or inv_calls:
                 phase("accuracy")
                 t0 = time.perf_counter()

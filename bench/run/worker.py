@@ -52,6 +52,23 @@ def _worker_method(plugins: tuple[str, ...], spec: str, index: int, hash_: str =
     return _WORKER_METHODS[key]
 
 
+def warm(plugins: tuple[str, ...], specs: list[tuple[str, int, str]]) -> list[str]:
+    """Build the method configurations ``specs`` ((spec, index, hash)) as the pieces will, and call each
+    family's ``warm_up`` once, so that imports and compiled kernels are loaded before the first piece;
+    returns what failed, one line each."""
+    failed: list[str] = []
+    done: set[type] = set()
+    for spec, index, hash_ in specs:
+        try:
+            family = type(_worker_method(plugins, spec, index, hash_))
+            if family not in done:
+                done.add(family)
+                family.warm_up()
+        except Exception as exc:  # noqa: BLE001 - the method's rows will say what is wrong
+            failed.append(f"{spec}: {type(exc).__name__}: {exc}")
+    return failed
+
+
 class _Prints(dict):
     """Fingerprints of a pristine payload's instances, each taken when first asked for (the batch path of a
     method asks for none unless it falls back to per-call solves)."""
