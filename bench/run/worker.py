@@ -31,7 +31,7 @@ from ldbench.methods import BatchSolution, Method, Solution
 from . import results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
-from .plan import Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
+from .plan import DIED, Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
 
 _WORKER_METHODS: dict[tuple[tuple[str, ...], str, int, str], Method] = {}
 # grading copies of the pieces a worker had last: at most 16, of at most 20,000 instances together
@@ -419,11 +419,11 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
         f[todo], eps[todo], iterations[todo] = redo.f[todo], redo.eps[todo], redo.info["iterations"][todo]
         status = status.copy()
         status[todo], message[todo] = redo.status[todo], redo.message[todo]
-    streak = Streak(streak.kind, streak.count) if streak is not None else Streak()
-    for i in np.concatenate(runs):
-        streak.add(str(status[i]), str(message[i]))
-        if streak.count:  # a timeout (or a death) call by call: the per-call path counts and skips
-            return None
+    # A timeout (or a death) call by call: the per-call path counts and skips. Otherwise each row ends any
+    # streak (``Streak.add``), and a piece goes through the batch only where none was running.
+    if (status == "timeout").any() or any(m.startswith(DIED) for m in message[status == "error"].tolist()):
+        return None
+    streak = Streak()
     out = BatchSolution(f, status, None if np.isnan(eps).all() else eps, message)
     out.info["iterations"] = iterations
     return out, streak
