@@ -8,8 +8,10 @@ set; the per-call QP method runs on ``random[size=min(N, --cap)]`` in its own ru
 where the sample is capped.
 
 Times per instance are the phase's wall time over the set's size (the accuracy phase also per row: one
-row per instance and method). The machine and its load decide the times: compare sizes within one
-invocation.
+row per instance and method). Where the workers build the pieces (``process``, ``dask``), the accuracy
+phase includes building the instances and their reference; ``build in workers`` and ``reference in
+workers`` give the worker-seconds of those parts, summed over the workers. The machine and its load decide
+the times: compare sizes within one invocation.
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ PER_CALL_METHOD = "qp-qpsolvers"
 CAP = 10_000
 SAMPLE_S = 0.05
 PHASES = ("build", "reference", "compile", "workers", "accuracy", "combine")
+# Where the workers build the pieces (the process and dask executors), the accuracy phase includes the
+# building of the instances and of their reference: their worker-seconds, summed over the workers.
+WORKER_PARTS = ("build in workers", "reference in workers")
 PIECE = 10_000  # the largest piece of work (instances); smaller sets are cut into 4 pieces per worker
 
 
@@ -129,6 +134,7 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
     d = outcome.durations
     seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "compile": d.get("compile_s"),
                "workers": d.get("workers_s"), "accuracy": d.get("solve_s"),
+               "build in workers": d.get("worker_build_s"), "reference in workers": d.get("worker_reference_s"),
                "combine": d.get("combine_s")}
     return {"size": size, "methods": methods, "rows": outcome.results.rows,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,
@@ -168,14 +174,14 @@ def rows_of(result: dict, label: str, note: str = "") -> list[list[str]]:
     """Table rows of one measured run: one per phase, then the whole run."""
     n, methods = result["size"], len(result["methods"])
     out = []
-    for name in PHASES:
+    for name in (*PHASES, *WORKER_PARTS):
         s = result["seconds"].get(name)
         if s is None:
             continue
         per = 1e6 * s / n
         per_row = f"{1e6 * s / (n * methods):.3g}" if name == "accuracy" else ""
         out.append([f"{n:.0e}".replace("e+0", "e"), label, name, f"{s:.2f}", f"{per:.3g}", per_row,
-                    f"{result['peak_mb'].get(name, float('nan')):.0f}", note])
+                    f"{result['peak_mb'][name]:.0f}" if name in result["peak_mb"] else "", note])
     out.append([f"{n:.0e}".replace("e+0", "e"), label, "total", f"{result['total_s']:.2f}",
                 f"{1e6 * result['total_s'] / n:.3g}", "", f"{result['peak_total_mb']:.0f}", note])
     return out

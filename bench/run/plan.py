@@ -272,6 +272,7 @@ class Task:
     retries: int = 0     # times the piece was given to a fresh worker after its worker died outside a call
     instances: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # payload positions -> set indices
     batch: bool = True   # a method with the capability "batch" may solve the piece with solve_batch
+    recipe: bool = False  # the payload is a recipe: the worker builds the instances and their reference
 
 
 @dataclass
@@ -282,6 +283,7 @@ class TaskResult:
     seconds: float
     streak: Streak | None = None  # solve: the streak at the end of the piece
     restart: bool = False         # the worker should start afresh (it ran short of memory)
+    parts: dict = field(default_factory=dict)  # seconds the worker spent building the piece: build, reference
 
 
 DERIVED = tuple(k for k, v in vars(problems.LoadProblem).items() if isinstance(v, functools.cached_property))
@@ -380,7 +382,8 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
                 blobs[bid].users = len(todo_by_method)
             for pm, todo in todo_by_method:
                 task = Task("solve", name, pm.spec, pm.index, pm.key, pm.hash, bid, token, todo, len(todo),
-                            instances=idx, batch=batch and (name, pm.key) not in per_call)
+                            instances=idx, batch=batch and (name, pm.key) not in per_call,
+                            recipe=isinstance(pset, PieceSet))
                 if forced:
                     task.forced = {k: (*forced[(name, int(idx[k]), pm.key, pm.hash)], None, None, np.nan)
                                    for k in todo if (name, int(idx[k]), pm.key, pm.hash) in forced}
@@ -441,19 +444,23 @@ class BoundedCache(dict):
 _BUILT = BoundedCache(4, 32 * 2**20, len)  # built payloads (pickled), at most 32 MB of them
 
 
-def built_payload(task: Task, blob: bytes) -> bytes:
-    """The payload with its instances: a recipe (``Payload.recipe``) is built here, once per worker for
-    every method of the piece: the instances with ``problems.get_slice`` (bit-identical to the same
+def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
+    """The payload with its instances, and the seconds spent building it here (``build``, ``reference``;
+    empty where nothing was built): a recipe (``Payload.recipe``, ``Task.recipe``) is built once per worker
+    for every method of the piece: the instances with ``problems.get_slice`` (bit-identical to the same
     instances of the whole set) and their reference with ``reference.compute_reference``."""
+    if not task.recipe:
+        return blob, {}
     key = (task.token, task.payload)
     if key in _BUILT:
-        return _BUILT[key]
+        return _BUILT[key], {}
     payload = pickle.loads(blob)
-    if payload.recipe is None:
-        return blob
     name, options, start, stop = payload.recipe
+    t0 = time.perf_counter()
     pset = _derived(problems.get_slice(name, start, stop, **options))
+    t1 = time.perf_counter()
     ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
+    t2 = time.perf_counter()
     built = pickle.dumps(Payload(pset, payload.indices, payload.runs, ref), protocol=pickle.HIGHEST_PROTOCOL)
     _BUILT[key] = built
-    return built
+    return built, {"build": t1 - t0, "reference": t2 - t1}

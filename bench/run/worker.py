@@ -321,7 +321,7 @@ def _keep_warnings(result: TaskResult, caught: list) -> None:
 
 
 def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guard, report) -> TaskResult:
-    blob = built_payload(task, blob)
+    blob, parts = built_payload(task, blob)
     graded, prints = _grading_copy(task, blob)
     payload = pickle.loads(blob)  # the method's own copy
     todo = np.asarray(task.todo)
@@ -342,7 +342,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
             ref = ref.take(todo)
     # an arrow table made here, where the pieces run side by side, so that the main process only writes it
     frame = results.table_of(rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref), "solutions")
-    return TaskResult(task.kind, frame, task.units, 0.0, streak=streak)
+    return TaskResult(task.kind, frame, task.units, 0.0, streak=streak, parts=parts)
 
 
 def _batchable(method: Method, task: Task, pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
