@@ -218,7 +218,8 @@ class _Process:
     def put(self, blob: bytes) -> bytes:
         return blob
 
-    def start(self, plugins: tuple[str, ...] = (), specs: list[tuple[str, int, str]] = ()) -> list[str]:
+    def start(self, plugins: tuple[str, ...] = (), specs: list[tuple[str, int, str]] = (),
+              sets: list[tuple[str, dict]] = ()) -> list[str]:
         """Start the pool and have each worker build the planned methods and warm them up
         (``worker.warm``: imports, compiled kernels) before any piece is timed against a limit; returns what
         failed (the pieces then meet the same error in their rows). A worker that dies meanwhile is replaced."""
@@ -228,7 +229,7 @@ class _Process:
         waiting = []
         for w in self.pool:
             try:
-                w.conn.send(("warm", plugins, list(specs)))
+                w.conn.send(("warm", plugins, list(specs), list(sets)))
                 waiting.append(w)
             except (OSError, BrokenPipeError):
                 self._replace(w)

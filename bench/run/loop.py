@@ -48,7 +48,7 @@ from . import combine, guard, inflight, results, timing, worker
 from .config import RunConfig
 from .executors import DEFAULT_EXECUTOR, make_executor
 from .lock import RunLock
-from .plan import DIED, Blob, Plan, Streak, Task, TimingSpec, make_plan, pending_work
+from .plan import DIED, Blob, PieceSet, Plan, Streak, Task, TimingSpec, make_plan, pending_work
 
 
 @dataclass
@@ -304,7 +304,8 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                 phase("workers")
                 t0 = time.perf_counter()
                 specs = list(dict.fromkeys((m.spec, m.index, m.hash) for m in plan.methods))
-                for line in ex.start(plan.plugins, specs):
+                built_by_workers = [(name, ps.options) for name, ps in plan.sets.items() if isinstance(ps, PieceSet)]
+                for line in ex.start(plan.plugins, specs, built_by_workers):
                     say(f"ldbench: warm-up in a worker failed ({line}); its calls compile on first use")
                 durations["workers_s"] = time.perf_counter() - t0
             if solve_calls or inv_calls:
