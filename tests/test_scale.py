@@ -5,7 +5,7 @@ import json
 import pytest
 
 from ldbench.bench.cli import main
-from ldbench.bench.cli.scale import PHASES, PIECE, WORKER_PARTS, piece_size
+from ldbench.bench.cli.scale import PHASES, PIECE, ROW_PARTS, WORKER_PARTS, piece_size
 
 
 def test_a_scale_run_prints_every_phase_with_its_time_per_instance_and_peak_memory(tmp_path, capsys):
@@ -15,14 +15,14 @@ def test_a_scale_run_prints_every_phase_with_its_time_per_instance_and_peak_memo
     table = capsys.readouterr().out
     (result,) = json.loads(out.read_text())
     assert result["complete"] and result["rows"] == 3 * 300
-    assert set(result["seconds"]) == {*PHASES, *WORKER_PARTS}
+    assert set(result["seconds"]) == {*PHASES, *WORKER_PARTS, *ROW_PARTS}
     for phase in ("workers", "accuracy", "combine"):
         assert result["seconds"][phase] > 0 and result["peak_mb"][phase] > 0
-    for part in WORKER_PARTS:  # a pool of workers built the pieces and their reference
+    for part in (*WORKER_PARTS, *ROW_PARTS):  # a pool of workers built the pieces and their reference
         assert 0 < result["seconds"][part] < result["seconds"]["accuracy"] * 2
     lines = [line for line in table.splitlines() if line.startswith("3e2")]
-    assert [line.split("  ")[0] for line in lines] and len(lines) == len(PHASES) + len(WORKER_PARTS) + 1
-    assert all(phase in table for phase in (*PHASES, *WORKER_PARTS, "total"))
+    assert [line.split("  ")[0] for line in lines] and len(lines) == len(PHASES) + len(WORKER_PARTS) + len(ROW_PARTS) + 1
+    assert all(phase in table for phase in (*PHASES, *WORKER_PARTS, *ROW_PARTS, "total"))
     assert not list(tmp_path.glob("ldbench-scale-*"))  # the runs were written to a temporary directory, removed
 
 

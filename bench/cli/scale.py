@@ -10,7 +10,8 @@ where the sample is capped.
 Times per instance are the phase's wall time over the set's size (the accuracy phase also per row: one
 row per instance and method). Where the workers build the pieces (``process``, ``dask``), the accuracy
 phase includes building the instances and their reference; ``build in workers`` and ``reference in
-workers`` give the worker-seconds of those parts, summed over the workers. The machine and its load decide
+workers`` give the worker-seconds of those parts, summed over the workers, and ``methods' calls`` and
+``harness`` split the rest of the workers' seconds per row: inside the methods' own calls, and around them. The machine and its load decide
 the times: compare sizes within one invocation.
 """
 
@@ -40,6 +41,10 @@ PHASES = ("build", "reference", "compile", "workers", "accuracy", "combine")
 # Where the workers build the pieces (the process and dask executors), the accuracy phase includes the
 # building of the instances and of their reference: their worker-seconds, summed over the workers.
 WORKER_PARTS = ("build in workers", "reference in workers")
+# The accuracy phase's worker-seconds split: inside the methods' own calls (prepare, solve_batch, and the
+# per-call solves of what a batch left unsolved), and the harness around them (copies, fingerprints,
+# grading, the rows' table), per row.
+ROW_PARTS = ("methods' calls", "harness")
 PIECE = 10_000  # the largest piece of work (instances); smaller sets are cut into 4 pieces per worker
 
 
@@ -135,6 +140,10 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
     seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "compile": d.get("compile_s"),
                "workers": d.get("workers_s"), "accuracy": d.get("solve_s"),
                "build in workers": d.get("worker_build_s"), "reference in workers": d.get("worker_reference_s"),
+               "methods' calls": d.get("worker_method_s"),
+               "harness": None if d.get("worker_task_s") is None else
+               d["worker_task_s"] - d.get("worker_method_s", 0.0) - d.get("worker_build_s", 0.0)
+               - d.get("worker_reference_s", 0.0),
                "combine": d.get("combine_s")}
     return {"size": size, "methods": methods, "rows": outcome.results.rows,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,
@@ -174,12 +183,12 @@ def rows_of(result: dict, label: str, note: str = "") -> list[list[str]]:
     """Table rows of one measured run: one per phase, then the whole run."""
     n, methods = result["size"], len(result["methods"])
     out = []
-    for name in (*PHASES, *WORKER_PARTS):
+    for name in (*PHASES, *WORKER_PARTS, *ROW_PARTS):
         s = result["seconds"].get(name)
         if s is None:
             continue
         per = 1e6 * s / n
-        per_row = f"{1e6 * s / (n * methods):.3g}" if name == "accuracy" else ""
+        per_row = f"{1e6 * s / (n * methods):.3g}" if name in ("accuracy", *ROW_PARTS) else ""
         out.append([f"{n:.0e}".replace("e+0", "e"), label, name, f"{s:.2f}", f"{per:.3g}", per_row,
                     f"{result['peak_mb'][name]:.0f}" if name in result["peak_mb"] else "", note])
     out.append([f"{n:.0e}".replace("e+0", "e"), label, "total", f"{result['total_s']:.2f}",

@@ -103,6 +103,7 @@ class Guard:
         self.alarm = threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer")
         self._previous = None
         self.out_of_memory = False  # a call raised MemoryError: its process should start afresh
+        self.method_seconds = 0.0   # time spent inside the method's calls (the rest is the harness's)
 
     def __enter__(self) -> "Guard":
         if self.alarm:
@@ -140,7 +141,11 @@ class Guard:
         try:
             try:
                 self.arm(phase, limit, position, run_end)
-                value = fn(*args)
+                inside = time.perf_counter()
+                try:
+                    value = fn(*args)
+                finally:
+                    self.method_seconds += time.perf_counter() - inside
             finally:
                 self.disarm()
         except CallTimeout:

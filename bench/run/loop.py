@@ -332,7 +332,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                             if (np.asarray(res.frame["status"], dtype=object) == "timeout").any():
                                 timed_out.add((task.set, task.key))
                         spent(task, res.seconds)
-                        for part, seconds in res.parts.items():  # pieces the workers built: their seconds
+                        for part, seconds in res.parts.items():  # the workers' seconds, by part
                             durations[f"worker_{part}_s"] = durations.get(f"worker_{part}_s", 0.0) + seconds
                     bar.update(task.units)
                 durations["solve_s"] = time.perf_counter() - t0

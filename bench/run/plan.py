@@ -283,7 +283,9 @@ class TaskResult:
     seconds: float
     streak: Streak | None = None  # solve: the streak at the end of the piece
     restart: bool = False         # the worker should start afresh (it ran short of memory)
-    parts: dict = field(default_factory=dict)  # seconds the worker spent building the piece: build, reference
+    # solve: the worker's seconds building the piece (build, reference), in the method's calls (method) and
+    # in the whole task (task)
+    parts: dict = field(default_factory=dict)
 
 
 DERIVED = tuple(k for k, v in vars(problems.LoadProblem).items() if isinstance(v, functools.cached_property))

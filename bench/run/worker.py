@@ -311,6 +311,8 @@ def run_task(task: Task, blob: bytes, plugins: tuple[str, ...], limits: Limits, 
                     result = _timing_task(task, blob, method, limits, g)
             _keep_warnings(result, caught)
     result.seconds = time.perf_counter() - t0
+    if task.kind == "solve":  # the piece's seconds: in the method's calls, in the whole task
+        result.parts.update(method=g.method_seconds, task=result.seconds)
     result.restart = g.out_of_memory  # memory a method holds on to would cost the next method its rows
     return result
 
