@@ -457,6 +457,7 @@ def _contacts_at(cols: Mapping[str, np.ndarray], k: int) -> tuple[Contact, Conta
 
 
 _FIELD_NAMES = tuple(f.name for f in fields(LoadProblem))
+DERIVED = tuple(k for k, v in vars(LoadProblem).items() if isinstance(v, cached_property))  # L1, L2, L, Y, N
 _COLUMN_FLOATS = ("mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t")
 _COLUMN_SHAPES = {"mass": (), "inertia": (3, 3), **{k: (3,) for k in _VECTOR_FIELDS}, "lower": (12,),
                   "upper": (12,), "weights": (12,), "sweep": (), "t": ()}
@@ -591,6 +592,8 @@ class ProblemSet(Sequence[LoadProblem]):
             view = views[k]
             if view is None:
                 view = views[k] = instance_view(columns, k)
+                if self.__dict__.get("_derived_rows"):
+                    view.__dict__.update({name: getattr(self, name)[i] for name in DERIVED})
             return view
         if self._columns is not None:
             if isinstance(index, slice):
@@ -613,6 +616,17 @@ class ProblemSet(Sequence[LoadProblem]):
                 idx = np.flatnonzero(idx)
             chosen = [self._problems[int(i)] for i in idx]
         return ProblemSet(self.name, chosen, self.options, self.meta)
+
+    def share_derived(self) -> "ProblemSet":
+        """From now on, the instances of a set kept as columns that are made (``s[i]``) take their derived
+        quantities ``L1, L2, L, Y, N`` (eqs. 4, 6, 7) as rows of the set's own, computed for the whole set
+        at once when the first such instance is made, instead of computing their own: the same numbers bit
+        for bit (the stacked functions of ``rigid_body`` do per row what they do for one instance), made
+        once per set instead of once per instance. Worth it where many instances are made (a piece of work
+        solved call by call). Returns the set."""
+        if self._columns is not None:
+            self._derived_rows = True
+        return self
 
     def slice(self, start: int, stop: int) -> "ProblemSet":
         """Instances ``start`` to ``stop - 1`` (``s[start:stop]``)."""

@@ -85,6 +85,20 @@ def test_every_default_set_survives_pickle_save_and_load_bit_for_bit(name, tmp_p
     assert [state(p) for p in loaded[[0, len(s) - 1]]] == [expected[0], expected[-1]]
 
 
+@pytest.mark.parametrize("name", problems.default_sets())
+def test_instances_that_share_the_derived_quantities_of_their_set_have_their_own_bits(name, tmp_path):
+    s = problems.get_set(name)
+    loaded = ProblemSet.load(s.save(tmp_path / "s.npz"))
+    sharing = pickle.loads(pickle.dumps(loaded)).share_derived()
+    for i, (p, q) in enumerate(zip(s, sharing)):
+        assert set(CACHED) <= set(vars(q))  # taken from the set, not computed by the instance
+        for k in sorted(CACHED):
+            a, b = getattr(p, k), vars(q)[k]
+            assert a.shape == b.shape and a.tobytes() == b.tobytes(), (i, k)
+    fresh = pickle.loads(pickle.dumps(loaded))
+    assert not set(CACHED) & set(vars(fresh[0]))  # without share_derived an instance computes its own
+
+
 def corrupt(columns: dict, k: int, field: str, value) -> tuple[dict, dict]:
     """The columns with row k of ``field`` set to ``value``, and row k's fields as ``LoadProblem`` takes them."""
     out = {key: (np.array(v) if not isinstance(v, dict) else {a: np.array(b) for a, b in v.items()})

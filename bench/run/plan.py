@@ -25,6 +25,7 @@ from ldbench import methods, problems
 from ldbench.bench import ConfigError
 from ldbench.bench.grade import invariance, metrics, reference
 from ldbench.methods import Method, MethodError
+from ldbench.problems.instance import DERIVED
 
 from . import results, timing
 from .config import RunConfig
@@ -288,14 +289,15 @@ class TaskResult:
     parts: dict = field(default_factory=dict)
 
 
-DERIVED = tuple(k for k, v in vars(problems.LoadProblem).items() if isinstance(v, functools.cached_property))
 
 
 def _derived(pset: problems.ProblemSet) -> problems.ProblemSet:
     """``pset`` with every cached property of its instances (``L1, L2, L, N, Y``) computed, so that they
     travel with the instances: computed once here instead of once per method in every method's copy, and
     already part of the fingerprint a method's copy is compared with. A set kept as columns travels as its
-    columns alone (its instances are views made on demand where they are used), so it is left as it is."""
+    columns alone (its instances are views made on demand where they are used): each copy of it computes
+    them for the whole set once it is unpickled, where its instances are made (``ProblemSet.share_derived``,
+    in the worker)."""
     if pset.columns is not None:
         return pset
     for p in pset:

@@ -106,6 +106,7 @@ def _grading_copy(task: Task, blob: bytes):
     entry = _GRADING.get(key)
     if entry is None:
         payload = pickle.loads(blob)
+        payload.pset.share_derived()
         entry = payload, _Prints(payload.pset)
         _GRADING[key] = entry
     return entry
@@ -334,6 +335,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
     blob, parts = built_payload(task, blob)
     graded, prints = _grading_copy(task, blob)
     payload = pickle.loads(blob)  # the method's own copy
+    payload.pset.share_derived()
     todo = np.asarray(task.todo)
     with memory_cap(limits.memory_mb):  # the method's calls only: grading below is the harness's business
         found = None
@@ -341,6 +343,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
             found = solve_batched(method, payload.pset, payload.runs, limits, task.streak, g, prints)
             if found is None:
                 payload = pickle.loads(blob)  # per-call solves on a copy the batch call never had
+                payload.pset.share_derived()
         if found is None:
             found = solve_runs(method, payload.pset, payload.runs, limits, todo, task.forced, task.streak, g,
                                report, prints)
