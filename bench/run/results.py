@@ -124,8 +124,18 @@ def table_of(data: pd.DataFrame | dict[str, np.ndarray], kind: str) -> pa.Table:
             values = np.full(n, np.nan)
         else:
             raise ValueError(f"{kind}: column {name!r} is missing")
-        arrays.append(pa.array(values, type=_ARROW[dtype]))
+        arrays.append(_text(values, n) if dtype == "str" else pa.array(values, type=_ARROW[dtype]))
     return pa.Table.from_arrays(arrays, schema=arrow_schema(columns))
+
+
+def _text(values, n: int) -> pa.Array:
+    """A text column; one value repeated (the set, the method, its key of a piece) is repeated in arrow,
+    which is about 50 times faster than converting the same Python string n times."""
+    if n and isinstance(values, np.ndarray) and values.dtype == object:
+        first = values[0]
+        if type(first) is str and (values == first).all():
+            return pa.repeat(pa.scalar(first, type=pa.string()), n)
+    return pa.array(values, type=pa.string())
 
 
 def parquet_options(schema: pa.Schema) -> dict:
