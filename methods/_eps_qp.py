@@ -648,3 +648,28 @@ def solve_rows_batch(r1, r2, Y, lower, upper, w, c1, D, d_lo, d_hi, starts, f, e
             f[k, j] = _wrench(C, B, V, j)
         for a in range(N):
             eps[k, a] = V[XV, a]
+
+
+STATUS_LABELS = np.array(["solved", "infeasible", "failed", "failed"], dtype=object)  # by status code
+
+
+def batch_solution(ps, f, eps, status, info: dict, messages: dict, least_violation=None):
+    """The answers of a batched kernel (``status`` codes as above) as a ``BatchSolution``: NaN answers where
+    unsolved, ``messages[code]`` for each code but ``SOLVED``, and with ``least_violation`` (a function of
+    an instance) that wrench on each infeasible instance, its message saying so."""
+    from .base import BatchSolution
+
+    unsolved = status != SOLVED
+    if not unsolved.any():
+        return BatchSolution(f, "solved", eps, None, info)
+    f[unsolved] = np.nan
+    eps[unsolved] = np.nan
+    message = np.empty(len(status), dtype=object)
+    message[:] = ""
+    for code, text in messages.items():
+        message[status == code] = text
+    if least_violation is not None:
+        for i in np.flatnonzero(status == INFEASIBLE):
+            f[i] = least_violation(ps[int(i)])
+            message[i] = messages[INFEASIBLE] + "; f is the least-violation wrench"
+    return BatchSolution(f, STATUS_LABELS[status], eps, message, info)

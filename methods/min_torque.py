@@ -48,7 +48,6 @@ _INFEASIBLE = ("certified infeasible: a violated limit admits neither a primal s
                "(no f with L f = Y meets the limits)")
 _FAILED = {kernels.ITERATION_LIMIT: "dual active-set method stopped at its iteration cap",
            kernels.NOT_CONVEX: "the torque cost and its tie-break are not positive definite"}
-_STATUS = np.array(["solved", "infeasible", "failed", "failed"], dtype=object)
 
 
 def torque_weights(tau_max) -> np.ndarray:
@@ -210,21 +209,8 @@ class MinTorque(Method):
             ps.r1, ps.r2, ps.Y, ps.lower, ps.upper, ps.weights, arms["J1"], arms["J2"], arms["bias1"],
             arms["bias2"], arms["tau_max1"], arms["tau_max2"], self._limits, starts, f, eps, status, iterations, flags)
         info = {"iterations": iterations, "tie_break": np.array([TIE_BREAKS[int(k)] for k in flags], dtype=object)}
-        unsolved = status != kernels.SOLVED
-        if not unsolved.any():
-            return BatchSolution(f, "solved", eps, None, info)
-        f[unsolved] = np.nan
-        eps[unsolved] = np.nan
-        message = np.empty(n, dtype=object)
-        message[:] = ""
-        message[status == kernels.INFEASIBLE] = _INFEASIBLE
-        for code, text in _FAILED.items():
-            message[status == code] = text
-        if self.params["fallback"] == "least-violation":
-            for i in np.flatnonzero(status == kernels.INFEASIBLE):
-                f[i] = self._least_violation(ps[int(i)])
-                message[i] = _INFEASIBLE + "; f is the least-violation wrench"
-        return BatchSolution(f, _STATUS[status], eps, message, info)
+        fallback = self._least_violation if self.params["fallback"] == "least-violation" else None
+        return kernels.batch_solution(ps, f, eps, status, info, {kernels.INFEASIBLE: _INFEASIBLE, **_FAILED}, fallback)
 
 
 METHODS = [MinTorque]

@@ -44,7 +44,6 @@ from .weights import check_weights, resolve_weights, resolve_weights_batch
 
 FALLBACKS = ("none", "least-violation")
 _SOLVED = "solved"
-_STATUS_LABELS = np.array(["solved", "infeasible", "failed", "failed"], dtype=object)
 _FAILURE_MESSAGES = {
     kernels.ITERATION_LIMIT: "dual active-set method stopped at its iteration cap",
     kernels.NOT_CONVEX: "Psi^T W Psi is not positive definite (weights must be > 0)",
@@ -273,23 +272,9 @@ class SInverseQP(Method):
         return self._finish(ps, f, eps, status, iterations)
 
     def _finish(self, ps: problems.ProblemSet, f, eps, status, iterations) -> BatchSolution:
-        n = len(ps)
-        info = {"iterations": iterations}
-        unsolved = status != kernels.SOLVED
-        if not unsolved.any():
-            return BatchSolution(f, _SOLVED, eps, None, info)
-        f[unsolved] = np.nan
-        eps[unsolved] = np.nan
-        message = np.empty(n, dtype=object)
-        message[:] = ""
-        message[status == kernels.INFEASIBLE] = _INFEASIBLE_MESSAGE
-        for code, text in _FAILURE_MESSAGES.items():
-            message[status == code] = text
-        if self.params["fallback"] == "least-violation":
-            for i in np.flatnonzero(status == kernels.INFEASIBLE):
-                f[i] = self._least_violation(ps[int(i)])
-                message[i] = _INFEASIBLE_MESSAGE + "; f is the least-violation wrench"
-        return BatchSolution(f, _STATUS_LABELS[status], eps, message, info)
+        fallback = self._least_violation if self.params["fallback"] == "least-violation" else None
+        return kernels.batch_solution(ps, f, eps, status, {"iterations": iterations},
+                                      {kernels.INFEASIBLE: _INFEASIBLE_MESSAGE, **_FAILURE_MESSAGES}, fallback)
 
 
 METHODS = [SInverseQP]
