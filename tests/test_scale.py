@@ -20,7 +20,10 @@ def test_a_scale_run_prints_every_phase_with_its_time_per_instance_and_peak_memo
         assert result["seconds"][phase] > 0 and result["peak_mb"][phase] > 0
     for part in (*WORKER_PARTS, *ROW_PARTS):  # a pool of workers built the pieces and their reference
         assert 0 < result["seconds"][part] < result["seconds"]["accuracy"] * 2
-    lines = [line for line in table.splitlines() if line.startswith("3e2")]
+    assert set(result["per_method"]) == {"s-inverse", "pinv", "s-inverse-qp"}
+    assert all(v["method_us_per_row"] > 0 and v["harness_us_per_row"] > 0 for v in result["per_method"].values())
+    lines = [line for line in table.splitlines() if line.startswith("3e2")][:len(PHASES) + len(WORKER_PARTS)
+                                                                          + len(ROW_PARTS) + 1]
     assert [line.split("  ")[0] for line in lines] and len(lines) == len(PHASES) + len(WORKER_PARTS) + len(ROW_PARTS) + 1
     assert all(phase in table for phase in (*PHASES, *WORKER_PARTS, *ROW_PARTS, "total"))
     assert not list(tmp_path.glob("ldbench-scale-*"))  # the runs were written to a temporary directory, removed

@@ -145,7 +145,13 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
                d["worker_task_s"] - d.get("worker_method_s", 0.0) - d.get("worker_build_s", 0.0)
                - d.get("worker_reference_s", 0.0),
                "combine": d.get("combine_s")}
-    return {"size": size, "methods": methods, "rows": outcome.results.rows,
+    per_method = {}
+    for parts_of in outcome.results.run.get("work_parts", {}).values():
+        for key, parts in parts_of.items():
+            inside = parts.get("method", 0.0)
+            around = parts.get("task", 0.0) - inside - parts.get("build", 0.0) - parts.get("reference", 0.0)
+            per_method[key] = {"method_us_per_row": 1e6 * inside / size, "harness_us_per_row": 1e6 * around / size}
+    return {"size": size, "methods": methods, "rows": outcome.results.rows, "per_method": per_method,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,
             "peak_mb": {k: v / 2**20 for k, v in mem.peaks.items()},
             "peak_total_mb": max(mem.peaks.values()) / 2**20}
@@ -227,6 +233,11 @@ def cmd_scale(args: argparse.Namespace) -> int:
                 results.append(res)
                 rows += rows_of(res, args.per_call, note)
     print(_table(rows, HEADER))
+    per_method = [[f"{r['size']:.0e}".replace("e+0", "e"), key, f"{v['method_us_per_row']:.3g}",
+                   f"{v['harness_us_per_row']:.3g}"] for r in results for key, v in r.get("per_method", {}).items()]
+    if per_method:
+        print("\nPer method, in the workers (building the pieces and their reference left out):")
+        print(_table(per_method, ["size", "method", "µs / row in its calls", "µs / row harness"]))
     print(f"\n(ldbench scale --sizes {' '.join(str(n) for n in sizes)} --executor {args.executor}"
           + (f" --jobs {args.jobs}" if args.jobs else "")
           + (f" --chunk-size {args.chunk_size}" if args.chunk_size else "") + f"; {os.cpu_count()} CPUs; "

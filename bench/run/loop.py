@@ -270,6 +270,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     limits = _limits(config)
     failures: list[str] = []
     work_seconds: dict[str, dict[str, dict[str, float]]] = {}  # kind -> set -> method key -> worker seconds
+    work_parts: dict[str, dict[str, dict[str, float]]] = {}  # set -> method key -> part -> worker seconds
     lost = inflight.recover(rd.chunks)
     forced, per_call = {}, set()
     if lost is not None:
@@ -332,8 +333,10 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                             if (np.asarray(res.frame["status"], dtype=object) == "timeout").any():
                                 timed_out.add((task.set, task.key))
                         spent(task, res.seconds)
+                        by_key = work_parts.setdefault(task.set, {}).setdefault(task.key, {})
                         for part, seconds in res.parts.items():  # the workers' seconds, by part
                             durations[f"worker_{part}_s"] = durations.get(f"worker_{part}_s", 0.0) + seconds
+                            by_key[part] = by_key.get(part, 0.0) + seconds
                     bar.update(task.units)
                 durations["solve_s"] = time.perf_counter() - t0
             if timing_calls:
@@ -371,6 +374,10 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     info["failures"] = failures
     info["work_seconds"] = {kind: {name: {k: round(v, 4) for k, v in per.items()} for name, per in sets.items()}
                             for kind, sets in work_seconds.items()}
+    # the accuracy phase's worker-seconds by part: building pieces (build, reference), in the method's calls
+    # (method), the whole task (task); the rest of a task is the harness
+    info["work_parts"] = {name: {k: {part: round(v, 4) for part, v in parts.items()} for k, parts in per.items()}
+                          for name, per in work_parts.items()}
     info["finished"] = results.now()
     rd.write_run(info)
     phase("done")
