@@ -8,8 +8,11 @@ set; the per-call QP method runs on ``random[size=min(N, --cap)]`` in its own ru
 where the sample is capped.
 
 Times per instance are the phase's wall time over the set's size (the accuracy phase also per row: one
-row per instance and method). The machine and its load decide the times: compare sizes within one
-invocation.
+row per instance and method). Where the workers build the pieces (``process``, ``dask``), the accuracy
+phase includes building the instances and their reference; ``build in workers`` and ``reference in
+workers`` give the worker-seconds of those parts, summed over the workers, and ``methods' calls`` and
+``harness`` split the rest of the workers' seconds per row: inside the methods' own calls, and around them. The machine and its load decide
+the times: compare sizes within one invocation.
 """
 
 from __future__ import annotations
@@ -34,7 +37,15 @@ BATCH_METHODS = ("s-inverse", "pinv", "s-inverse-qp")
 PER_CALL_METHOD = "qp-qpsolvers"
 CAP = 10_000
 SAMPLE_S = 0.05
-PHASES = ("build", "reference", "compile", "accuracy", "combine")
+PHASES = ("build", "reference", "compile", "workers", "accuracy", "combine")
+# Where the workers build the pieces (the process and dask executors), the accuracy phase includes the
+# building of the instances and of their reference: their worker-seconds, summed over the workers.
+WORKER_PARTS = ("build in workers", "reference in workers")
+# The accuracy phase's worker-seconds split: inside the methods' own calls (prepare, solve_batch, and the
+# per-call solves of what a batch left unsolved), and the harness around them (copies, fingerprints,
+# grading, the rows' table), per row.
+ROW_PARTS = ("methods' calls", "harness")
+PIECE = 10_000  # the largest piece of work (instances); smaller sets are cut into 4 pieces per worker
 
 
 # --- resident memory of a process tree (Linux /proc) ----------------------------------------------------------
@@ -127,9 +138,20 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
         total = time.perf_counter() - t0
     d = outcome.durations
     seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "compile": d.get("compile_s"),
-               "accuracy": d.get("solve_s"),
+               "workers": d.get("workers_s"), "accuracy": d.get("solve_s"),
+               "build in workers": d.get("worker_build_s"), "reference in workers": d.get("worker_reference_s"),
+               "methods' calls": d.get("worker_method_s"),
+               "harness": None if d.get("worker_task_s") is None else
+               d["worker_task_s"] - d.get("worker_method_s", 0.0) - d.get("worker_build_s", 0.0)
+               - d.get("worker_reference_s", 0.0),
                "combine": d.get("combine_s")}
-    return {"size": size, "methods": methods, "rows": outcome.results.rows,
+    per_method = {}
+    for parts_of in outcome.results.run.get("work_parts", {}).values():
+        for key, parts in parts_of.items():
+            inside = parts.get("method", 0.0)
+            around = parts.get("task", 0.0) - inside - parts.get("build", 0.0) - parts.get("reference", 0.0)
+            per_method[key] = {"method_us_per_row": 1e6 * inside / size, "harness_us_per_row": 1e6 * around / size}
+    return {"size": size, "methods": methods, "rows": outcome.results.rows, "per_method": per_method,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,
             "peak_mb": {k: v / 2**20 for k, v in mem.peaks.items()},
             "peak_total_mb": max(mem.peaks.values()) / 2**20}
@@ -142,11 +164,18 @@ def _child(argv: list[str]) -> int:
     return 0
 
 
+def piece_size(size: int, jobs: int | None) -> int:
+    """Instances per piece of work: ``PIECE``, or fewer, so that every worker gets about four pieces."""
+    workers = jobs or os.cpu_count() or 1
+    return max(1, min(PIECE, -(-size // (4 * workers))))
+
+
 def _run_fresh(size: int, methods: list[str], args, work: Path) -> dict:
     """``measure`` in a new Python process with a reference cache of its own (so nothing is cached)."""
     tag = f"{size}-{len(list(work.iterdir()))}"
     spec = {"size": size, "methods": methods, "executor": args.executor, "jobs": args.jobs,
-            "out": str(work / f"run-{tag}"), "chunk_size": args.chunk_size, "result": str(work / f"result-{tag}.json")}
+            "out": str(work / f"run-{tag}"), "chunk_size": args.chunk_size or piece_size(size, args.jobs),
+            "result": str(work / f"result-{tag}.json")}
     env = dict(os.environ, LDBENCH_CACHE=str(work / f"cache-{tag}"))
     code = ("import sys; from ldbench.bench.cli.scale import _child; sys.exit(_child(sys.argv[1:]))")
     proc = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], env=env)
@@ -160,14 +189,14 @@ def rows_of(result: dict, label: str, note: str = "") -> list[list[str]]:
     """Table rows of one measured run: one per phase, then the whole run."""
     n, methods = result["size"], len(result["methods"])
     out = []
-    for name in PHASES:
+    for name in (*PHASES, *WORKER_PARTS, *ROW_PARTS):
         s = result["seconds"].get(name)
         if s is None:
             continue
         per = 1e6 * s / n
-        per_row = f"{1e6 * s / (n * methods):.3g}" if name == "accuracy" else ""
+        per_row = f"{1e6 * s / (n * methods):.3g}" if name in ("accuracy", *ROW_PARTS) else ""
         out.append([f"{n:.0e}".replace("e+0", "e"), label, name, f"{s:.2f}", f"{per:.3g}", per_row,
-                    f"{result['peak_mb'].get(name, float('nan')):.0f}", note])
+                    f"{result['peak_mb'][name]:.0f}" if name in result["peak_mb"] else "", note])
     out.append([f"{n:.0e}".replace("e+0", "e"), label, "total", f"{result['total_s']:.2f}",
                 f"{1e6 * result['total_s'] / n:.3g}", "", f"{result['peak_total_mb']:.0f}", note])
     return out
@@ -181,6 +210,8 @@ def cmd_scale(args: argparse.Namespace) -> int:
     for n in sizes:
         if n < 1:
             raise ConfigError(f"--sizes {n!r} breaks the rule size >= 1")
+    if args.chunk_size is not None and args.chunk_size < 1:
+        raise ConfigError(f"--chunk-size {args.chunk_size!r} breaks the rule chunk size >= 1")
     if args.cap < 1:
         raise ConfigError(f"--cap {args.cap!r} breaks the rule cap >= 1")
     batch = list(args.methods or BATCH_METHODS)
@@ -202,8 +233,14 @@ def cmd_scale(args: argparse.Namespace) -> int:
                 results.append(res)
                 rows += rows_of(res, args.per_call, note)
     print(_table(rows, HEADER))
+    per_method = [[f"{r['size']:.0e}".replace("e+0", "e"), key, f"{v['method_us_per_row']:.3g}",
+                   f"{v['harness_us_per_row']:.3g}"] for r in results for key, v in r.get("per_method", {}).items()]
+    if per_method:
+        print("\nPer method, in the workers (building the pieces and their reference left out):")
+        print(_table(per_method, ["size", "method", "µs / row in its calls", "µs / row harness"]))
     print(f"\n(ldbench scale --sizes {' '.join(str(n) for n in sizes)} --executor {args.executor}"
-          + (f" --jobs {args.jobs}" if args.jobs else "") + f" --chunk-size {args.chunk_size}; {os.cpu_count()} CPUs; "
+          + (f" --jobs {args.jobs}" if args.jobs else "")
+          + (f" --chunk-size {args.chunk_size}" if args.chunk_size else "") + f"; {os.cpu_count()} CPUs; "
           "peak RSS = the run's process and its workers together)")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
@@ -235,7 +272,8 @@ def add_cli(sub) -> None:
     p.add_argument("--cap", type=_size, default=CAP, help=f"instances of the per-call method's sample (default {CAP})")
     p.add_argument("--executor", default="process", choices=("serial", "process", "dask"))
     p.add_argument("--jobs", type=int, metavar="N", help="workers (default: the machine's cores)")
-    p.add_argument("--chunk-size", type=int, default=250, metavar="K", help="instances per piece of work")
+    p.add_argument("--chunk-size", type=int, metavar="K",
+                   help=f"instances per piece of work (default: {PIECE}, or fewer so that each worker gets four)")
     p.add_argument("--workdir", metavar="DIR", help="where the runs are written (default: a temporary directory)")
     p.add_argument("--json", metavar="FILE", help="also write the measurements as JSON")
     p.set_defaults(handler=cmd_scale)
