@@ -78,6 +78,11 @@ def clear() -> None:
         _CACHE.clear()
 
 
+def labels(pset: problems.ProblemSet) -> tuple[np.ndarray, np.ndarray]:
+    """The names and families of the instances as object arrays (the rows' text columns), kept per set."""
+    return part(pset, "labels", lambda: (pset.names.astype(object), pset.families.astype(object)))
+
+
 def arm_groups(pset: problems.ProblemSet) -> tuple[tuple[np.ndarray, tuple[int, int] | None], ...]:
     """Instances grouped by the shape of their arms (None: no arms); one group in every built-in set."""
     n = len(pset)

@@ -273,10 +273,9 @@ def rows_columns(pset: problems.ProblemSet, indices: np.ndarray, method: Method,
         out[:] = value
         return out
 
-    names, families = set_parts.part(pset, "labels", lambda: (pset.names.astype(object), pset.families.astype(object)))
     columns: dict[str, np.ndarray] = {
         "set": same(pset.name), "instance": np.asarray(indices, dtype=np.int64),
-        "name": names, "family": families,
+        "name": set_parts.labels(pset)[0], "family": set_parts.labels(pset)[1],
         "sweep": np.asarray(pset.sweep, dtype=float), "t": np.asarray(pset.t, dtype=float),
         "method": same(method.name), "params": same(results.params_json(method)),
         "method_key": same(method.key), "method_hash": same(hash_),
