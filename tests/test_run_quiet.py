@@ -1,5 +1,6 @@
 """A run keeps what methods say to itself: warnings raised in any call (accuracy, invariance, timing) go to
-the rows, never to the terminal; kernels are compiled once, in the run's own process, before workers start."""
+the rows, never to the terminal; kernels are compiled once, in the run's own process, before workers start
+(each worker then warms up from the cache before its first piece)."""
 
 from __future__ import annotations
 
@@ -54,7 +55,10 @@ def test_warnings_go_to_the_rows_and_warm_up_runs_once_before_the_workers(tmp_pa
     assert inv["note"].str.contains("Solution may be inaccurate").all()
     tim = pd.read_parquet(out / "timings.parquet")
     assert tim["message"].str.contains("prepared with care").all()
-    assert log.read_text().split() == [str(proc.pid)]  # once, in the run's own process
+    # once in the run's own process (which compiles what is to be compiled, into the cache), then once in
+    # each of the two workers, before their first piece (they load what the run's process compiled)
+    pids = log.read_text().split()
+    assert pids[0] == str(proc.pid) and len(pids) == 3 and len(set(pids)) == 3
     assert json.loads((out / "run.json").read_text())["durations"]["compile_s"] >= 0
 
 

@@ -79,6 +79,32 @@ def _worker_init() -> None:
         os.environ.setdefault(var, "1")
 
 
+def warm(plugins: tuple[str, ...], specs: list[tuple[str, int, str]], sets: list[tuple[str, dict]] = ()) -> list[str]:
+    """Build the method configurations ``specs`` ((spec, index, hash)) as the pieces will, and call each
+    family's ``warm_up`` once, so that imports and compiled kernels are loaded before the first piece; for
+    each of ``sets`` ((name, options), sets whose pieces this worker builds) build one instance and its
+    reference (the solvers' imports). Returns what failed, one line each."""
+    failed: list[str] = []
+    for name, options in sets:
+        try:
+            from ldbench import problems
+            from ldbench.bench.grade import reference
+
+            reference.compute_reference(problems.get_slice(name, 0, 1, **options))
+        except Exception as exc:  # noqa: BLE001 - the pieces will meet it again and say so
+            failed.append(f"set {name}: {type(exc).__name__}: {exc}")
+    done: set[type] = set()
+    for spec, index, hash_ in specs:
+        try:
+            family = type(worker._worker_method(plugins, spec, index, hash_))
+            if family not in done:
+                done.add(family)
+                family.warm_up()
+        except Exception as exc:  # noqa: BLE001 - the method's rows will say what is wrong
+            failed.append(f"{spec}: {type(exc).__name__}: {exc}")
+    return failed
+
+
 def _pool_worker(conn, beat, parent: int) -> None:
     """The loop of one ``process`` worker: receive (i, call), send (i, "partial", rows) while solving and
     (i, "ok", TaskResult) or (i, "error", exc) at the end."""
@@ -94,7 +120,7 @@ def _pool_worker(conn, beat, parent: int) -> None:
         if message is None:
             return
         if message[0] == "warm":
-            conn.send((-1, "ready", worker.warm(*message[1:])))
+            conn.send((-1, "ready", warm(*message[1:])))
             continue
         i, (task, blob, plugins, limits) = message
         report = (lambda rows, i=i: conn.send((i, "partial", rows))) if task.kind == "solve" else None
@@ -221,7 +247,7 @@ class _Process:
     def start(self, plugins: tuple[str, ...] = (), specs: list[tuple[str, int, str]] = (),
               sets: list[tuple[str, dict]] = ()) -> list[str]:
         """Start the pool and have each worker build the planned methods and warm them up
-        (``worker.warm``: imports, compiled kernels) before any piece is timed against a limit; returns what
+        (``warm``: imports, compiled kernels) before any piece is timed against a limit; returns what
         failed (the pieces then meet the same error in their rows). A worker that dies meanwhile is replaced."""
         from multiprocessing.connection import wait as wait_for
 

@@ -40,6 +40,7 @@ from ldbench.bench.grade.invariance import CHECKS as INVARIANCE_CHECKS
 from ldbench.bench.grade.invariance import COLUMNS as INVARIANCE_COLUMNS
 from ldbench.bench.grade.metrics import METRIC_COLUMNS
 
+from .arrow_io import _ARROW, arrow_schema, parquet_options, text_array  # noqa: F401 - re-exported
 from .provenance import (  # noqa: F401 - re-exported: results is where a run's files are described
     PROVENANCE_PACKAGES, git_state, method_hash, method_record, now, params_json, provenance)
 
@@ -82,11 +83,6 @@ SCHEMAS = {"solutions": SOLUTION_COLUMNS, "timings": TIMING_COLUMNS, "timing_sam
 ROW_KEY = ("set", "instance", "method_key", "method_hash")
 GROUP_KEY = ("set", "method_key", "method_hash")
 
-_ARROW = {"str": pa.string(), "int64": pa.int64(), "float64": pa.float64(), "bool": pa.bool_()}
-
-
-def arrow_schema(columns: dict[str, str]) -> pa.Schema:
-    return pa.schema([(name, _ARROW[kind]) for name, kind in columns.items()])
 
 
 def conform(frame: pd.DataFrame, kind: str) -> pd.DataFrame:
@@ -124,25 +120,8 @@ def table_of(data: pd.DataFrame | dict[str, np.ndarray], kind: str) -> pa.Table:
             values = np.full(n, np.nan)
         else:
             raise ValueError(f"{kind}: column {name!r} is missing")
-        arrays.append(_text(values, n) if dtype == "str" else pa.array(values, type=_ARROW[dtype]))
+        arrays.append(text_array(values, n) if dtype == "str" else pa.array(values, type=_ARROW[dtype]))
     return pa.Table.from_arrays(arrays, schema=arrow_schema(columns))
-
-
-def _text(values, n: int) -> pa.Array:
-    """A text column; one value repeated (the set, the method, its key of a piece) is repeated in arrow,
-    which is about 50 times faster than converting the same Python string n times."""
-    if n and isinstance(values, np.ndarray) and values.dtype == object:
-        first = values[0]
-        if type(first) is str and (values == first).all():
-            return pa.repeat(pa.scalar(first, type=pa.string()), n)
-    return pa.array(values, type=pa.string())
-
-
-def parquet_options(schema: pa.Schema) -> dict:
-    """How the run's parquet files are written: dictionary encoding for the text columns only (a float column
-    almost never repeats, and trying costs three times the write) and snappy compression."""
-    text = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
-    return {"use_dictionary": text, "compression": "snappy"}
 
 
 def _write_atomic(path: Path, write) -> None:
