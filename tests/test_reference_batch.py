@@ -1,11 +1,15 @@
 """The reference in array form gives what the per-instance reference gives: every verdict, answer and
-active set on every default set, and the batched KKT check agrees with the per-instance one."""
+active set on every default set, the batched KKT check agrees with the per-instance one, and the direct
+C calls of DAQP and quadprog give the wrappers' answers bit for bit."""
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ldbench import problems
 from ldbench.bench.grade import certificate as C
+from ldbench.bench.grade import native_qp as N
 from ldbench.bench.grade import reference as R
 from ldbench.bench.grade import reference_batch as B
 
@@ -96,3 +100,82 @@ def test_more_rows_near_a_limit_than_free_directions_go_to_the_exact_check(rando
     k = B.kkt_batch(np.asarray(s.weights), np.asarray(s.L), np.asarray(s.Y), rows, np.vstack([f, f]))
     assert not k["sure"][0] and k["sure"][1]
     assert_same(R.compute_reference(s), per_instance(s))
+
+
+# ----------------------------------------------------------------------------------------------------
+# DAQP and quadprog called through their C entry points (native_qp) give the wrappers' answers bit for bit
+
+def test_the_direct_solver_calls_are_in_use_here():
+    """On the installed versions the self-test passes; otherwise the reference silently loses its speed."""
+    assert N.reason() == ""
+
+
+def solve_pair_both_ways(monkeypatch, w, L, Y, rows):
+    direct = B.solve_pair(w, L, Y, rows)
+    with monkeypatch.context() as m:
+        m.setattr(N, "available", lambda: False)
+        wrapped = B.solve_pair(w, L, Y, rows)
+    return direct, wrapped
+
+
+def assert_pair_equal(direct, wrapped):
+    assert direct[0] == wrapped[0] and direct[2] == wrapped[2]          # statuses, message for message
+    for d, r in ((direct[1], wrapped[1]), (direct[3], wrapped[3])):      # answers, bit for bit
+        assert d.tobytes() == r.tobytes()
+
+
+@pytest.mark.parametrize("name", RIGID_DEFAULT_SETS)
+def test_direct_solver_calls_match_the_wrappers_on_every_default_set(name, monkeypatch):
+    pset = problems.get_set(name)
+    L, Y, w = np.asarray(pset.L), np.asarray(pset.Y), np.asarray(pset.weights)
+    for idx, arms in R._arm_groups(pset, np.arange(len(pset))):
+        rows = B.stacked_rows(np.asarray(pset.lower)[idx], np.asarray(pset.upper)[idx], arms)
+        qp = np.flatnonzero((np.isfinite(rows.lower) | np.isfinite(rows.upper)).any(axis=1)
+                            & ~(np.isfinite(rows.lower) & (rows.lower == rows.upper)).any(axis=1))
+        sub = B.StackedRows(rows.G[qp], rows.lower[qp], rows.upper[qp], rows.n_joint)
+        j = idx[qp]
+        assert_pair_equal(*solve_pair_both_ways(monkeypatch, w[j], L[j], Y[j], sub))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), joints=st.sampled_from([0, 3, 7]),
+       width=st.floats(0.01, 3.0), unlimited=st.floats(0.0, 0.6))
+def test_direct_solver_calls_match_the_wrappers_on_drawn_qps(monkeypatch, seed, n, joints, width, unlimited):
+    """Random grasp-like QPs around a drawn point: tight and loose boxes, missing bounds (the rows quadprog
+    gets depend on them), joint rows, infeasible ones (Y pushed far out)."""
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(0.1, 10.0, (n, 12))
+    L = rng.standard_normal((n, 6, 12))
+    f0 = rng.standard_normal((n, 12))
+    Y = np.einsum("nij,nj->ni", L, f0) * np.where(rng.uniform(size=(n, 1)) < 0.2, 30.0, 1.0)
+    lower, upper = f0 - width * rng.uniform(0.1, 1, (n, 12)), f0 + width * rng.uniform(0.1, 1, (n, 12))
+    pattern = rng.uniform(size=(2, 12)) < unlimited  # one pattern per draw, another per half of the draws
+    lower[:, pattern[0]] = -np.inf
+    upper[: n // 2, pattern[1]] = np.inf
+    arms = None
+    if joints:
+        J1, J2 = rng.standard_normal((n, 6, joints)), rng.standard_normal((n, 6, joints))
+        tau = lambda J, f: np.abs(np.einsum("nij,ni->nj", J, f)) * rng.uniform(0.5, 2, (n, joints)) + 0.1
+        arms = {"J1": J1, "J2": J2, "bias1": np.zeros((n, joints)), "bias2": np.zeros((n, joints)),
+                "tau_max1": tau(J1, f0[:, :6]), "tau_max2": tau(J2, f0[:, 6:])}
+    rows = B.stacked_rows(lower, upper, arms)
+    direct, wrapped = solve_pair_both_ways(monkeypatch, w, L, Y, rows)
+    assert_pair_equal(direct, wrapped)
+
+
+def test_an_unknown_solver_version_falls_back_to_the_wrappers(monkeypatch, random_set):
+    """Struct layouts are only trusted on the versions they were read from: elsewhere the wrappers answer."""
+    try:
+        with monkeypatch.context() as m:
+            m.setattr(N, "VERIFIED", {"daqp": ("0.0.1",), "quadprog": N.VERIFIED["quadprog"]})
+            N._entry_points.cache_clear()
+            N.reason.cache_clear()
+            with pytest.warns(UserWarning, match="through their Python wrappers"):
+                assert N.reason().startswith("daqp ") and "is not a version" in N.reason()
+            assert not N.available()
+            sub = random_set[np.arange(200)]
+            assert_same(R.compute_reference(sub), per_instance(sub))
+    finally:
+        N._entry_points.cache_clear()
+        N.reason.cache_clear()
+    assert N.available()

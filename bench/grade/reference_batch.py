@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import native_qp
 from .certificate import (
     ACTIVE_TOL, AGREE_TOL, CANDIDATE_TOL, COMPLEMENTARITY_TOL, PRIMAL_TOL, STATIONARITY_TOL, Rows,
 )
@@ -159,15 +160,22 @@ def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -
     zeros = np.zeros(12)
     status_a, status_b = ["optimal"] * n, ["optimal"] * n
     fa, fb = np.full((n, 12), np.nan), np.full((n, 12), np.nan)
+    direct = native_qp.available()
+    if direct:
+        x, exitflag = native_qp.solve_daqp(H, A, d_upper, d_lower, sense)
     for i in range(n):
-        x, _, exitflag, _ = daqp.solve(H[i], zeros, A[i], d_upper[i], d_lower[i], sense, primal_tol=1e-12,
-                                       iter_limit=10000)
-        if exitflag >= 1:
-            fa[i] = x
+        if not direct:
+            x_i, _, flag, _ = daqp.solve(H[i], zeros, A[i], d_upper[i], d_lower[i], sense, primal_tol=1e-12,
+                                         iter_limit=10000)
         else:
-            status_a[i] = "infeasible" if exitflag in (-1, -6) else f"daqp exitflag {exitflag}"
+            x_i, flag = x[i], int(exitflag[i])
+        if flag >= 1:
+            fa[i] = x_i
+        else:
+            status_a[i] = "infeasible" if flag in (-1, -6) else f"daqp exitflag {flag}"
     # quadprog: C^T x >= b with L f = Y first; the columns depend on which limits are finite, so the
-    # instances are grouped by that pattern and each group's matrices are built at once.
+    # instances are grouped by that pattern and each group's matrices are built at once (as C^T: row j of
+    # Ct is column j of C, the layout of the wrapper's Fortran copy).
     up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
     pattern = np.packbits(np.concatenate([up, lo], axis=1), axis=1)
     _, group = np.unique(pattern, axis=0, return_inverse=True)
@@ -175,13 +183,19 @@ def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -
         members = np.flatnonzero(group.reshape(-1) == g)
         u, l = up[members[0]], lo[members[0]]
         Gm = rows.G[members]
-        C = np.ascontiguousarray(np.concatenate([L[members].transpose(0, 2, 1), -Gm[:, u].transpose(0, 2, 1),
-                                                 Gm[:, l].transpose(0, 2, 1)], axis=2))
+        Ct = np.ascontiguousarray(np.concatenate([L[members], -Gm[:, u], Gm[:, l]], axis=1))
         b = np.ascontiguousarray(np.concatenate([Y[members], -rows.upper[members][:, u], rows.lower[members][:, l]],
                                                 axis=1))
+        if direct:
+            x, code = native_qp.solve_quadprog(np.ascontiguousarray(H[members]), Ct, b, 6)
+            solved = code == 0
+            fb[members[solved]] = x[solved]
+            for i, c in zip(members[~solved], code[~solved]):
+                status_b[i] = "infeasible" if c == 1 else "quadprog: matrix G is not positive definite"
+            continue
         for j, i in enumerate(members):
             try:
-                fb[i] = quadprog.solve_qp(H[i], zeros, C[j], b[j], 6)[0]
+                fb[i] = quadprog.solve_qp(H[i], zeros, np.ascontiguousarray(Ct[j].T), b[j], 6)[0]
             except ValueError as exc:
                 status_b[i] = "infeasible" if "inconsistent" in str(exc) else f"quadprog: {exc}"
     return status_a, fa, status_b, fb
