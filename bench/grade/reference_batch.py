@@ -33,6 +33,7 @@ SURE = 1e-2    # a residual at most SURE x its tolerance cannot cross it by roun
 _RANK_TOL = 1e-10
 _TINY = np.finfo(float).tiny
 _DAQP_INF = 1e30
+_QUADPROG_ERRORS = {2: "matrix G is not positive definite"}  # qpgen2_'s codes, in the wrapper's words
 
 
 @dataclass(frozen=True)
@@ -145,60 +146,79 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
 
 def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -> tuple[list, np.ndarray, list, np.ndarray]:
     """DAQP and quadprog on every instance (rows without an equality row ``lower == upper``; see
-    ``certificate._solve_daqp`` and ``_solve_quadprog``, whose inputs these are, number for number):
-    the two lists of statuses and the two answers (n, 12), NaN where a solver gave none."""
-    import daqp
-    import quadprog
-
+    ``certificate._solve_daqp`` and ``_solve_quadprog``, whose inputs these are, number for number), through
+    their C entry points (``native_qp``) or, where those cannot be trusted, their Python wrappers: the two
+    lists of statuses and the two answers (n, 12), NaN where a solver gave none."""
     n, m = rows.lower.shape
-    H = np.ascontiguousarray(np.einsum("ni,ij->nij", w, np.eye(12)))
+    direct = native_qp.available()
+    H = np.zeros((n, 12, 12))
+    H[:, np.arange(12), np.arange(12)] = w
     A = np.ascontiguousarray(np.concatenate([rows.G[:, 12:], L], axis=1))
     d_upper = np.ascontiguousarray(np.concatenate([np.where(np.isfinite(rows.upper), rows.upper, _DAQP_INF), Y], axis=1))
     d_lower = np.ascontiguousarray(np.concatenate([np.where(np.isfinite(rows.lower), rows.lower, -_DAQP_INF), Y], axis=1))
     sense = np.zeros(m + 6, dtype=np.intc)
     sense[-6:] = 5
-    zeros = np.zeros(12)
-    status_a, status_b = ["optimal"] * n, ["optimal"] * n
-    fa, fb = np.full((n, 12), np.nan), np.full((n, 12), np.nan)
-    direct = native_qp.available()
-    if direct:
-        x, exitflag = native_qp.solve_daqp(H, A, d_upper, d_lower, sense)
-    for i in range(n):
-        if not direct:
-            x_i, _, flag, _ = daqp.solve(H[i], zeros, A[i], d_upper[i], d_lower[i], sense, primal_tol=1e-12,
-                                         iter_limit=10000)
-        else:
-            x_i, flag = x[i], int(exitflag[i])
-        if flag >= 1:
-            fa[i] = x_i
-        else:
-            status_a[i] = "infeasible" if flag in (-1, -6) else f"daqp exitflag {flag}"
+    x, flag = (native_qp.solve_daqp if direct else _daqp_wrapped)(H, A, d_upper, d_lower, sense)
+    solved = flag >= 1
+    fa = np.where(solved[:, None], x, np.nan)
+    status_a = ["optimal"] * n
+    for i in np.flatnonzero(~solved):
+        status_a[i] = "infeasible" if flag[i] in (-1, -6) else f"daqp exitflag {flag[i]}"
     # quadprog: C^T x >= b with L f = Y first; the columns depend on which limits are finite, so the
     # instances are grouped by that pattern and each group's matrices are built at once (as C^T: row j of
     # Ct is column j of C, the layout of the wrapper's Fortran copy).
+    fb, status_b = np.full((n, 12), np.nan), ["optimal"] * n
     up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
-    pattern = np.packbits(np.concatenate([up, lo], axis=1), axis=1)
-    _, group = np.unique(pattern, axis=0, return_inverse=True)
-    for g in np.unique(group):
-        members = np.flatnonzero(group.reshape(-1) == g)
-        u, l = up[members[0]], lo[members[0]]
-        Gm = rows.G[members]
-        Ct = np.ascontiguousarray(np.concatenate([L[members], -Gm[:, u], Gm[:, l]], axis=1))
-        b = np.ascontiguousarray(np.concatenate([Y[members], -rows.upper[members][:, u], rows.lower[members][:, l]],
-                                                axis=1))
-        if direct:
-            x, code = native_qp.solve_quadprog(np.ascontiguousarray(H[members]), Ct, b, 6)
-            solved = code == 0
-            fb[members[solved]] = x[solved]
-            for i, c in zip(members[~solved], code[~solved]):
-                status_b[i] = "infeasible" if c == 1 else "quadprog: matrix G is not positive definite"
-            continue
-        for j, i in enumerate(members):
-            try:
-                fb[i] = quadprog.solve_qp(H[i], zeros, np.ascontiguousarray(Ct[j].T), b[j], 6)[0]
-            except ValueError as exc:
-                status_b[i] = "infeasible" if "inconsistent" in str(exc) else f"quadprog: {exc}"
+    if up.all() and lo.all():
+        groups = [np.arange(n)] if n else []
+    else:
+        _, group = np.unique(np.packbits(np.concatenate([up, lo], axis=1), axis=1), axis=0, return_inverse=True)
+        group = group.reshape(-1)
+        groups = [np.flatnonzero(group == g) for g in np.unique(group)]
+    for members in groups:
+        u, l = np.flatnonzero(up[members[0]]), np.flatnonzero(lo[members[0]])
+        every = len(members) == n
+        Gm, Lm = (rows.G, L) if every else (rows.G[members], L[members])
+        Ct = np.empty((len(members), 6 + len(u) + len(l), 12))
+        Ct[:, :6] = Lm
+        np.negative(Gm[:, u], out=Ct[:, 6:6 + len(u)])
+        Ct[:, 6 + len(u):] = Gm[:, l]
+        b = np.empty((len(members), Ct.shape[1]))
+        b[:, :6] = Y if every else Y[members]
+        np.negative((rows.upper if every else rows.upper[members])[:, u], out=b[:, 6:6 + len(u)])
+        b[:, 6 + len(u):] = (rows.lower if every else rows.lower[members])[:, l]
+        x, code = (native_qp.solve_quadprog if direct else _quadprog_wrapped)(H if every else H[members], Ct, b, 6)
+        fb[members[code == 0]] = x[code == 0]
+        for i, c in zip(members[code != 0], code[code != 0]):
+            status_b[i] = "infeasible" if c == 1 else f"quadprog: {_QUADPROG_ERRORS.get(c, c)}"
     return status_a, fa, status_b, fb
+
+
+def _daqp_wrapped(H, A, upper, lower, sense):
+    """``native_qp.solve_daqp`` through ``daqp.solve``."""
+    import daqp
+
+    x, flag = np.full((len(H), H.shape[1]), np.nan), np.empty(len(H), dtype=np.intc)
+    zeros = np.zeros(H.shape[1])
+    for i in range(len(H)):
+        x[i], _, flag[i], _ = daqp.solve(H[i], zeros, A[i], upper[i], lower[i], sense, primal_tol=1e-12,
+                                         iter_limit=10000)
+    return x, flag
+
+
+def _quadprog_wrapped(H, Ct, b, meq):
+    """``native_qp.solve_quadprog`` through ``quadprog.solve_qp``; the code is the error message where the
+    wrapper raises one other than inconsistent constraints."""
+    import quadprog
+
+    x, code = np.full((len(H), H.shape[1]), np.nan), np.zeros(len(H), dtype=object)
+    zeros = np.zeros(H.shape[1])
+    for i in range(len(H)):
+        try:
+            x[i] = quadprog.solve_qp(H[i], zeros, np.ascontiguousarray(Ct[i].T), b[i], meq)[0]
+        except ValueError as exc:
+            code[i] = 1 if "inconsistent" in str(exc) else str(exc)
+    return x, code
 
 
 def solver_gap(fa: np.ndarray, fb: np.ndarray) -> np.ndarray:
