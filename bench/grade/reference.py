@@ -330,7 +330,7 @@ def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarra
     sub = reference_batch.StackedRows(rows.G[qp], rows.lower[qp], rows.upper[qp], rows.n_joint)
     w, L, Y = w[qp], L[qp], Y[qp]
     status_a, fa, status_b, fb = reference_batch.solve_pair(w, L, Y, sub)
-    ka, kb = reference_batch.kkt_batch(w, L, Y, sub, fa), reference_batch.kkt_batch(w, L, Y, sub, fb)
+    ka, kb = reference_batch.kkt_pair(w, L, Y, sub, fa, fb)
     with np.errstate(invalid="ignore"):
         gap = reference_batch.solver_gap(fa, fb)
     sure = ka["sure"] & kb["sure"] & (gap <= AGREE_TOL)

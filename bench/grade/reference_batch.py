@@ -78,52 +78,47 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
     """``certificate._kkt`` for n instances at once (module docstring): ``primal``, ``stationarity``,
     ``complementarity`` (n,), ``active_lower``, ``active_upper`` (n, m) and ``sure`` (n,), True where the
     instance is certified (every residual at most ``SURE`` x its tolerance, multipliers unique and > 0)."""
-    n, m = rows.lower.shape
-    G = rows.G
-    finite = np.isfinite(f).all(axis=1)
-    f = np.where(finite[:, None], f, 0.0)
-    absf = np.abs(f)
-    r = np.abs(np.einsum("nij,nj->ni", L, f) - Y)
-    size = np.maximum(np.abs(Y), np.einsum("nij,nj->ni", np.abs(L), absf))
-    residual = np.maximum(r[:, :3].max(axis=1) / np.maximum(size[:, :3].max(axis=1), _TINY),
-                          r[:, 3:].max(axis=1) / np.maximum(size[:, 3:].max(axis=1), _TINY))
-    if rows.n_joint == 0 and m == 12:  # G = I: G f is f and |G| |f| is |f|, exactly
-        g, row_size = f, np.maximum(absf, absf.max(axis=1)[:, None])
-    else:
-        g = np.einsum("nij,nj->ni", G, f)
-        absG = np.abs(G)
-        row_size = np.maximum(np.einsum("nij,nj->ni", absG, absf), absG.max(axis=2) * absf.max(axis=1)[:, None])
-    up_slack = rows.upper - g
-    lo_slack = g - rows.lower
-    unit_up = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.upper), np.abs(rows.upper), 0.0)), _TINY)
-    unit_lo = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.lower), np.abs(rows.lower), 0.0)), _TINY)
-    excess = np.maximum(np.maximum(-up_slack / unit_up, -lo_slack / unit_lo), 0.0)
-    primal = np.maximum(residual, excess.max(axis=1, initial=0.0))
+    return _kkt_many(w, L, Y, rows, [f])[0]
 
-    # Stationarity: -grad = L^T nu + sum over candidate rows of (+G_j or -G_j) mu_j, mu_j >= 0.
-    grad = w * f
-    cand_up = up_slack <= CANDIDATE_TOL * unit_up
-    cand_lo = lo_slack <= CANDIDATE_TOL * unit_lo
-    count = cand_up.sum(axis=1) + cand_lo.sum(axis=1)
-    stationarity, comp = np.empty(n), np.empty(n)
-    full_rank, positive = np.empty(n, bool), np.empty(n, bool)
-    fw = np.einsum("ni,ni->n", f, grad)
-    # one least-squares solve per group of instances with the same number c of candidate rows
+
+def kkt_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, fa: np.ndarray, fb: np.ndarray
+             ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``kkt_batch`` of two answers of the same instances, the same numbers: where both answers have the
+    same rows near a limit the least-squares system of their multipliers has the same matrix, whose QR
+    factors are computed once."""
+    ka, kb = _kkt_many(w, L, Y, rows, [fa, fb])
+    return ka, kb
+
+
+def _kkt_many(w, L, Y, rows: StackedRows, answers: list) -> list[dict[str, np.ndarray]]:
+    parts = [_residuals(w, L, Y, rows, f) for f in answers]
+    n, m = rows.lower.shape
+    k = len(answers)
+    # Stationarity: -grad = L^T nu + sum over candidate rows of (+G_j or -G_j) mu_j, mu_j >= 0, for the k n
+    # (answer, instance) pairs at once; pair a n + i is instance i's answer a.
+    joint = {name: np.concatenate([p[name] for p in parts]) for name in
+             ("grad", "cand_up", "cand_lo", "up_slack", "lo_slack", "fw")}
+    count = joint["cand_up"].sum(axis=1) + joint["cand_lo"].sum(axis=1)
+    stationarity, comp = np.empty(k * n), np.empty(k * n)
+    full_rank, positive = np.empty(k * n, bool), np.empty(k * n, bool)
+    G = rows.G
+    # one least-squares solve per group of pairs with the same number c of candidate rows
     for c in np.unique(count):
         members = np.flatnonzero(count == c)
         if 6 + c > 12:  # more columns than the 12 rows: the multipliers cannot be unique
             stationarity[members], comp[members] = np.nan, np.nan
             full_rank[members], positive[members] = False, False
             continue
+        inst = members % n
         # candidates in the order of _kkt: upper-limit rows in row order, then lower-limit rows in row order
-        order = np.argsort(np.where(np.concatenate([cand_up[members], cand_lo[members]], axis=1), np.arange(2 * m),
-                                    2 * m), axis=1, kind="stable")[:, :c]
+        order = np.argsort(np.where(np.concatenate([joint["cand_up"][members], joint["cand_lo"][members]], axis=1),
+                                    np.arange(2 * m), 2 * m), axis=1, kind="stable")[:, :c]
         row, sign = order % m, np.where(order < m, 1.0, -1.0)
         cols = np.empty((len(members), 12, 6 + c))
-        cols[:, :, :6] = L[members].transpose(0, 2, 1)
-        cols[:, :, 6:] = (G[members[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
-        g_m = grad[members]
-        q, rr = np.linalg.qr(cols)
+        cols[:, :, :6] = L[inst].transpose(0, 2, 1)
+        cols[:, :, 6:] = (G[inst[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
+        g_m = joint["grad"][members]
+        q, rr = _qr_shared(cols, members, order, n)
         diag = np.abs(np.diagonal(rr, axis1=1, axis2=2))
         rank_ok = diag.min(axis=1) > _RANK_TOL * np.maximum(diag.max(axis=1), _TINY)
         rr = np.where(rank_ok[:, None, None], rr, np.eye(6 + c))
@@ -134,14 +129,64 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
                                  / np.maximum(terms.max(axis=1), _TINY))
         mu = np.zeros((len(members), m))
         np.add.at(mu, (np.arange(len(members))[:, None], row), mult * sign)
-        slack = np.where(mu > 0, up_slack[members], np.where(mu < 0, lo_slack[members], 0.0))
-        comp[members] = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(fw[members], _TINY)
+        slack = np.where(mu > 0, joint["up_slack"][members], np.where(mu < 0, joint["lo_slack"][members], 0.0))
+        comp[members] = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(joint["fw"][members], _TINY)
         full_rank[members], positive[members] = rank_ok, (mult > 0).all(axis=1)
-    sure = (finite & full_rank & positive & (primal <= SURE * PRIMAL_TOL)
-            & (stationarity <= SURE * STATIONARITY_TOL) & (comp <= SURE * COMPLEMENTARITY_TOL))
-    return {"primal": primal, "stationarity": stationarity, "complementarity": comp,
-            "active_lower": lo_slack <= ACTIVE_TOL * unit_lo, "active_upper": up_slack <= ACTIVE_TOL * unit_up,
-            "sure": sure}
+    out = []
+    for a, p in enumerate(parts):
+        mine = slice(a * n, (a + 1) * n)
+        st, cp = stationarity[mine], comp[mine]
+        sure = (p["finite"] & full_rank[mine] & positive[mine] & (p["primal"] <= SURE * PRIMAL_TOL)
+                & (st <= SURE * STATIONARITY_TOL) & (cp <= SURE * COMPLEMENTARITY_TOL))
+        out.append({"primal": p["primal"], "stationarity": st, "complementarity": cp,
+                    "active_lower": p["lo_slack"] <= ACTIVE_TOL * p["unit_lo"],
+                    "active_upper": p["up_slack"] <= ACTIVE_TOL * p["unit_up"], "sure": sure})
+    return out
+
+
+def _qr_shared(cols: np.ndarray, members: np.ndarray, order: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.linalg.qr(cols)``, each matrix factored once: a pair whose instance's first answer is in the
+    same group with the same candidate rows in the same order has the same matrix, and takes its factors."""
+    first = np.searchsorted(members, members % n)  # where the same instance's first answer would be
+    first = np.minimum(first, len(members) - 1)
+    same = (members >= n) & (members[first] == members % n) & (order == order[first]).all(axis=1)
+    if not same.any():
+        return np.linalg.qr(cols)
+    q = np.empty(cols.shape)
+    rr = np.empty((len(cols), cols.shape[2], cols.shape[2]))
+    fresh = ~same
+    q[fresh], rr[fresh] = np.linalg.qr(cols[fresh])
+    q[same], rr[same] = q[first[same]], rr[first[same]]
+    return q, rr
+
+
+def _residuals(w, L, Y, rows: StackedRows, f: np.ndarray) -> dict[str, np.ndarray]:
+    """The parts of ``kkt_batch`` that need no multipliers: the primal residual, slacks, units, the rows
+    near a limit, the gradient ``W f``."""
+    G = rows.G
+    finite = np.isfinite(f).all(axis=1)
+    f = np.where(finite[:, None], f, 0.0)
+    absf = np.abs(f)
+    r = np.abs(np.einsum("nij,nj->ni", L, f) - Y)
+    size = np.maximum(np.abs(Y), np.einsum("nij,nj->ni", np.abs(L), absf))
+    residual = np.maximum(r[:, :3].max(axis=1) / np.maximum(size[:, :3].max(axis=1), _TINY),
+                          r[:, 3:].max(axis=1) / np.maximum(size[:, 3:].max(axis=1), _TINY))
+    if rows.n_joint == 0 and G.shape[1] == 12:  # G = I: G f is f and |G| |f| is |f|, exactly
+        g, row_size = f, np.maximum(absf, absf.max(axis=1)[:, None])
+    else:
+        g = np.einsum("nij,nj->ni", G, f)
+        absG = np.abs(G)
+        row_size = np.maximum(np.einsum("nij,nj->ni", absG, absf), absG.max(axis=2) * absf.max(axis=1)[:, None])
+    up_slack = rows.upper - g
+    lo_slack = g - rows.lower
+    unit_up = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.upper), np.abs(rows.upper), 0.0)), _TINY)
+    unit_lo = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.lower), np.abs(rows.lower), 0.0)), _TINY)
+    excess = np.maximum(np.maximum(-up_slack / unit_up, -lo_slack / unit_lo), 0.0)
+    grad = w * f
+    return {"finite": finite, "primal": np.maximum(residual, excess.max(axis=1, initial=0.0)),
+            "up_slack": up_slack, "lo_slack": lo_slack, "unit_up": unit_up, "unit_lo": unit_lo, "grad": grad,
+            "cand_up": up_slack <= CANDIDATE_TOL * unit_up, "cand_lo": lo_slack <= CANDIDATE_TOL * unit_lo,
+            "fw": np.einsum("ni,ni->n", f, grad)}
 
 
 def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -> tuple[list, np.ndarray, list, np.ndarray]:
