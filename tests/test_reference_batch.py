@@ -179,3 +179,29 @@ def test_an_unknown_solver_version_falls_back_to_the_wrappers(monkeypatch, rando
         N._entry_points.cache_clear()
         N.reason.cache_clear()
     assert N.available()
+
+
+def test_the_batched_phase_one_is_the_per_instance_lp(random_set, ref, synthetic_arms_set):
+    """The same LP number for number (margins bit for bit), also with missing bounds and joint rows; and
+    its value is the least scaled violation, as scipy's linprog finds it on the dense LP written out here."""
+    from scipy.optimize import linprog
+
+    infeasible = random_set[np.flatnonzero(ref.infeasible)[:40]]
+    arms = synthetic_arms_set(60, seed=4)
+    for pset in (infeasible, arms):
+        for idx, stacked in R._arm_groups(pset, np.arange(len(pset))):
+            rows = B.stacked_rows(np.asarray(pset.lower)[idx], np.asarray(pset.upper)[idx], stacked)
+            L, Y = np.asarray(pset.L)[idx], np.asarray(pset.Y)[idx]
+            batch = B.phase_one_batch(rows, L, Y)
+            one = np.array([C.phase_one_rows(rows.rows(t), L[t], Y[t]) for t in range(len(idx))])
+            assert batch.tobytes() == one.tobytes()
+            for t in range(0, len(idx), 7):
+                r = rows.rows(t)
+                up, lo = np.isfinite(r.upper), np.isfinite(r.lower)
+                A_ub = np.vstack([np.hstack([r.G[up], -r.scale[up, None]]), np.hstack([-r.G[lo], -r.scale[lo, None]])])
+                res = linprog(np.eye(13)[12], A_ub=A_ub, b_ub=np.concatenate([r.upper[up], -r.lower[lo]]),
+                              A_eq=np.hstack([L[t], np.zeros((6, 1))]), b_eq=Y[t],
+                              bounds=[(None, None)] * 12 + [(0, None)], method="highs")
+                assert res.status == 0 and batch[t] == pytest.approx(res.fun, rel=1e-7, abs=1e-12)
+    assert (B.phase_one_batch(B.stacked_rows(np.asarray(infeasible.lower), np.asarray(infeasible.upper)),
+                              np.asarray(infeasible.L), np.asarray(infeasible.Y)) > C.INFEASIBLE_MARGIN).all()

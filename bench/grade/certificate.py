@@ -398,35 +398,38 @@ def phase_one_rows(rows: Rows, L: np.ndarray, Y: np.ndarray) -> float:
     """``phase_one`` over given rows: ``min t`` subject to ``L f = Y``, ``G_j f - scale_j t <= upper_j``,
     ``-G_j f - scale_j t <= -lower_j``, ``t >= 0``, solved by HiGHS through ``highspy`` (the solver
     behind scipy's ``linprog(method="highs")``, without its per-call overhead of a few ms)."""
-    import highspy
-
     if len(rows.cones):
         raise ValueError("phase_one: an instance with friction cones needs a facets count (or the conic phase one)")
     s = rows.scale
     up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
     if not (up.any() or lo.any()):
         return 0.0
-    inf = highspy.kHighsInf
     A = np.vstack([np.hstack([rows.G[up], -s[up, None]]), np.hstack([-rows.G[lo], -s[lo, None]]),
                    np.hstack([L, np.zeros((6, 1))])])
-    n_ub, m = int(up.sum() + lo.sum()), A.shape[0]
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = 13, m
-    t_column = np.zeros(13)
-    t_column[12] = 1.0
-    lp.col_cost_ = t_column
-    lp.col_lower_ = np.where(t_column > 0, 0.0, -inf)
-    lp.col_upper_ = np.full(13, inf)
-    lp.row_lower_ = np.concatenate([np.full(n_ub, -inf), Y])
-    lp.row_upper_ = np.concatenate([rows.upper[up], -rows.lower[lo], Y])
     At = A.T.reshape(-1)
     nonzero = np.flatnonzero(At)  # column-wise sparse form of A
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-    lp.a_matrix_.start_ = np.searchsorted(nonzero, np.arange(0, 14 * m, m)).astype(np.int32)
-    lp.a_matrix_.index_ = (nonzero % m).astype(np.int32)
-    lp.a_matrix_.value_ = At[nonzero]
+    m = A.shape[0]
+    return solve_phase_one(np.searchsorted(nonzero, np.arange(0, 13 * m, m)).astype(np.int32),
+                           (nonzero % m).astype(np.int32), At[nonzero],
+                           np.concatenate([rows.upper[up], -rows.lower[lo]]), Y)
+
+
+_T_COST = np.eye(13)[12]  # the phase-one LP's cost: t
+_T_LOWER = np.where(_T_COST > 0, 0.0, -np.inf)
+
+
+def solve_phase_one(start: np.ndarray, index: np.ndarray, value: np.ndarray, bound: np.ndarray, Y: np.ndarray) -> float:
+    """The LP of ``phase_one_rows`` given as its matrix ``[[G_up, -s_up], [-G_lo, -s_lo], [L, 0]]`` in
+    column-wise sparse form (``start`` of columns 0 .. 12, int32 ``index``, ``value``), the right-hand
+    sides ``bound`` of its inequality rows and ``Y``: its optimal t, NaN if HiGHS does not find one."""
+    import highspy
+
+    n_ub = len(bound)
+    m = n_ub + len(Y)
     h = _highs()
-    h.passModel(lp)
+    h.passModel(13, m, len(value), int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize), 0.0,
+                _T_COST, _T_LOWER, np.full(13, np.inf), np.concatenate([np.full(n_ub, -np.inf), Y]),
+                np.concatenate([bound, Y]), start, index, value, np.zeros(13, dtype=np.int32))
     h.run()
     if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
         return float("nan")

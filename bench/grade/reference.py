@@ -205,9 +205,10 @@ def _decide_closed_form(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows,
 
 
 def _decide(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, status_a: str, fa: np.ndarray | None,
-            status_b: str, fb: np.ndarray | None) -> dict:
+            status_b: str, fb: np.ndarray | None, margin: float | None = None) -> dict:
     """The verdict on the two solvers' answers (module docstring): both certified by ``check_kkt`` and
-    agreeing, infeasible by both and the phase-one LP, or flagged with a note saying why."""
+    agreeing, infeasible by both and the phase-one LP, or flagged with a note saying why. ``margin`` is
+    the phase-one LP's value where it was computed already (``needs_phase_one``)."""
     out = _blank()
     if fa is not None and fb is not None:
         ka, kb = _kkt(w, L, Y, rows, fa), _kkt(w, L, Y, rows, fb)
@@ -225,7 +226,7 @@ def _decide(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, status_a: s
         out.update(verdict="optimal", active_bounds=active[:12], active_joint=bool(active[12:].any()))
         return out
     if status_a == "infeasible" and status_b == "infeasible":
-        margin = phase_one_rows(rows, L, Y)
+        margin = phase_one_rows(rows, L, Y) if margin is None else margin
         out["margin"] = margin
         if margin > INFEASIBLE_MARGIN:
             out["verdict"] = "infeasible"
@@ -243,8 +244,13 @@ def _decide(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, status_a: s
             return out
     out["note"] = f"daqp: {status_a}; quadprog: {status_b}"
     if "infeasible" in (status_a, status_b):
-        out["margin"] = phase_one_rows(rows, L, Y)
+        out["margin"] = phase_one_rows(rows, L, Y) if margin is None else margin
     return out
+
+
+def needs_phase_one(status_a: str, fa_given: bool, status_b: str, fb_given: bool) -> bool:
+    """Whether ``_decide`` solves the phase-one LP on these outcomes of the two solvers."""
+    return not (fa_given and fb_given) and "infeasible" in (status_a, status_b)
 
 
 _FLOAT_FIELDS = ("primal", "stationarity", "complementarity", "solver_gap", "margin", "grip_min")
@@ -344,9 +350,14 @@ def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarra
     out["solver_gap"][ok] = gap[sure]
     out["active_bounds"][ok] = active[:, :12]
     out["active_joint"][ok] = active[:, 12:].any(axis=1)
-    for t in np.flatnonzero(~sure):
+    rest = np.flatnonzero(~sure)
+    lp = rest[[needs_phase_one(status_a[t], status_a[t] == "optimal", status_b[t], status_b[t] == "optimal")
+               for t in rest]]
+    margin = dict(zip(lp, reference_batch.phase_one_batch(
+        reference_batch.StackedRows(sub.G[lp], sub.lower[lp], sub.upper[lp], sub.n_joint), L[lp], Y[lp])))
+    for t in rest:
         _store(out, where[t], _decide(w[t], L[t], Y[t], sub.rows(t), status_a[t], fa[t] if status_a[t] == "optimal" else None,
-                                      status_b[t], fb[t] if status_b[t] == "optimal" else None))
+                                      status_b[t], fb[t] if status_b[t] == "optimal" else None, margin.get(t)))
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -26,6 +26,7 @@ import numpy as np
 from . import native_qp
 from .certificate import (
     ACTIVE_TOL, AGREE_TOL, CANDIDATE_TOL, COMPLEMENTARITY_TOL, PRIMAL_TOL, STATIONARITY_TOL, Rows,
+    solve_phase_one,
 )
 
 CHUNK = 2048   # instances per chunk: the stacked rows take about 1.2 KB (more with arms) per instance
@@ -264,6 +265,50 @@ def _quadprog_wrapped(H, Ct, b, meq):
         except ValueError as exc:
             code[i] = 1 if "inconsistent" in str(exc) else str(exc)
     return x, code
+
+
+def phase_one_batch(rows: StackedRows, L: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """``certificate.phase_one_rows`` of n instances (n,), in order: the LPs' matrices are built for each
+    group of instances with the same finite limits at once, and each LP is the one ``phase_one_rows``
+    passes to HiGHS, number for number."""
+    n, m = rows.lower.shape
+    if not n:
+        return np.zeros(0)
+    up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
+    # Rows.scale: the largest finite |limit| of a row, else 1 (every stacked row is a bound or joint row)
+    scale = np.maximum(np.where(lo, np.abs(rows.lower), 0.0), np.where(up, np.abs(rows.upper), 0.0))
+    scale = np.where(scale > 0, scale, 1.0)
+    margins, lp = np.zeros(n), [None] * n
+    _, group = np.unique(np.packbits(np.concatenate([up, lo], axis=1), axis=1), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    for g in np.unique(group):
+        members = np.flatnonzero(group == g)
+        u, l = np.flatnonzero(up[members[0]]), np.flatnonzero(lo[members[0]])
+        if not (len(u) or len(l)):
+            continue  # nothing to violate: 0
+        n_ub = len(u) + len(l)
+        A = np.zeros((len(members), n_ub + 6, 13))
+        A[:, :len(u), :12] = rows.G[members][:, u]
+        A[:, :len(u), 12] = -scale[members][:, u]
+        A[:, len(u):n_ub, :12] = -rows.G[members][:, l]
+        A[:, len(u):n_ub, 12] = -scale[members][:, l]
+        A[:, n_ub:, :12] = L[members]
+        At = np.ascontiguousarray(A.transpose(0, 2, 1))          # (k, 13, rows): column after column
+        nonzero = At != 0
+        start = np.zeros((len(members), 13), dtype=np.int32)
+        np.cumsum(nonzero.sum(axis=2)[:, :-1], axis=1, out=start[:, 1:])
+        count = nonzero.reshape(len(members), -1).sum(axis=1)
+        ends = np.cumsum(count)
+        index = np.nonzero(nonzero)[2].astype(np.int32)
+        value = At[nonzero]
+        bound = np.concatenate([rows.upper[members][:, u], -rows.lower[members][:, l]], axis=1)
+        for t, i in enumerate(members):
+            a, z = ends[t] - count[t], ends[t]
+            lp[i] = (start[t], index[a:z], value[a:z], bound[t], Y[i])
+    for i in range(n):  # in the instances' order, as the per-instance code solves them
+        if lp[i] is not None:
+            margins[i] = solve_phase_one(*lp[i])
+    return margins
 
 
 def solver_gap(fa: np.ndarray, fb: np.ndarray) -> np.ndarray:
