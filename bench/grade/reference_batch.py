@@ -153,12 +153,12 @@ def _qr_shared(cols: np.ndarray, members: np.ndarray, order: np.ndarray, n: int)
     same = (members >= n) & (members[first] == members % n) & (order == order[first]).all(axis=1)
     if not same.any():
         return np.linalg.qr(cols)
-    q = np.empty(cols.shape)
-    rr = np.empty((len(cols), cols.shape[2], cols.shape[2]))
-    fresh = ~same
-    q[fresh], rr[fresh] = np.linalg.qr(cols[fresh])
-    q[same], rr[same] = q[first[same]], rr[first[same]]
-    return q, rr
+    fresh = np.flatnonzero(~same)
+    source = np.empty(len(cols), dtype=np.intp)  # the factored matrix each pair takes: its own or its first's
+    source[fresh] = np.arange(len(fresh))
+    source[same] = source[first[same]]
+    q, rr = np.linalg.qr(cols[fresh])
+    return q[source], rr[source]
 
 
 def _residuals(w, L, Y, rows: StackedRows, f: np.ndarray) -> dict[str, np.ndarray]:
@@ -227,8 +227,8 @@ def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -
         Gm, Lm = (rows.G, L) if every else (rows.G[members], L[members])
         Ct = np.empty((len(members), 6 + len(u) + len(l), 12))
         Ct[:, :6] = Lm
-        np.negative(Gm[:, u], out=Ct[:, 6:6 + len(u)])
-        Ct[:, 6 + len(u):] = Gm[:, l]
+        np.negative(Gm if len(u) == m else Gm[:, u], out=Ct[:, 6:6 + len(u)])
+        Ct[:, 6 + len(u):] = Gm if len(l) == m else Gm[:, l]
         b = np.empty((len(members), Ct.shape[1]))
         b[:, :6] = Y if every else Y[members]
         np.negative((rows.upper if every else rows.upper[members])[:, u], out=b[:, 6:6 + len(u)])
