@@ -268,8 +268,9 @@ def compute_reference(pset: problems.ProblemSet) -> Reference:
            **{k: np.full(n, np.nan) for k in _FLOAT_FIELDS}}
     contact = np.asarray(pset.contact_arrays["present"], dtype=bool) if n else np.zeros(0, bool)
     rigid = np.flatnonzero(~contact)
+    shapes = _arm_shapes(pset) if len(rigid) else []
     for start in range(0, len(rigid), reference_batch.CHUNK):
-        for idx, arms in _arm_groups(pset, rigid[start:start + reference_batch.CHUNK]):
+        for idx, arms in _arm_groups(pset, rigid[start:start + reference_batch.CHUNK], shapes):
             _rigid_reference(idx, weights[idx], L[idx], Y[idx], pset.lower[idx], pset.upper[idx], arms, out)
     pyramid = {"verdict": out["verdict"].copy(), "f": out["f"].copy(), "note": out["note"].copy()}
     for i in np.flatnonzero(contact):
@@ -298,17 +299,24 @@ def _store(out: dict, i: int, r: dict) -> None:
     out["active_contact"][i] = bool(r.get("active_contact", False))
 
 
-def _arm_groups(pset: problems.ProblemSet, idx: np.ndarray):
-    """The instances ``idx`` in groups of one arms shape: (positions, stacked arms fields or None)."""
-    every = pset.arm_dofs
-    dofs = [every[int(i)] for i in idx]
+def _arm_groups(pset: problems.ProblemSet, idx: np.ndarray, every: list | None = None):
+    """The instances ``idx`` in groups of one arms shape: (positions, stacked arms fields or None);
+    ``every`` is ``_arm_shapes(pset)`` if the caller has it already."""
+    every = _arm_shapes(pset) if every is None else every
+    dofs = [every[0]] * len(idx) if len(every) == 1 else [every[int(i)] for i in idx]
     for shape in dict.fromkeys(dofs):
         members = idx[[d == shape for d in dofs]]
         if shape is None:
-            yield members, None
+            yield (idx if len(members) == len(idx) else members), None
         else:
             sub = pset[members]
             yield members, {a: np.asarray(sub.arm_array(a)) for a in ("J1", "J2", "bias1", "bias2", "tau_max1", "tau_max2")}
+
+
+def _arm_shapes(pset: problems.ProblemSet) -> list:
+    """``pset.arm_dofs``, or the one shape of all its instances as a list of one."""
+    every = pset.arm_dofs
+    return every[:1] if every and every.count(every[0]) == len(every) else every
 
 
 def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarray, lower: np.ndarray,
@@ -333,8 +341,10 @@ def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarra
     qp = np.flatnonzero(limited & ~equal)
     if not qp.size:
         return
-    sub = reference_batch.StackedRows(rows.G[qp], rows.lower[qp], rows.upper[qp], rows.n_joint)
-    w, L, Y = w[qp], L[qp], Y[qp]
+    if qp.size < len(idx):
+        rows = reference_batch.StackedRows(rows.G[qp], rows.lower[qp], rows.upper[qp], rows.n_joint)
+        w, L, Y = w[qp], L[qp], Y[qp]
+    sub = rows
     status_a, fa, status_b, fb = reference_batch.solve_pair(w, L, Y, sub)
     ka, kb = reference_batch.kkt_pair(w, L, Y, sub, fa, fb)
     with np.errstate(invalid="ignore"):
