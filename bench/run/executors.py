@@ -93,6 +93,9 @@ def _pool_worker(conn, beat, parent: int) -> None:
             return
         if message is None:
             return
+        if message[0] == "warm":
+            conn.send((-1, "ready", worker.warm(*message[1:])))
+            continue
         i, (task, blob, plugins, limits) = message
         report = (lambda rows, i=i: conn.send((i, "partial", rows))) if task.kind == "solve" else None
         try:
@@ -120,6 +123,34 @@ class _Worker:
     beat: Any
     busy: tuple | None = None  # (i, call) in progress
     partial: dict = field(default_factory=dict)  # rows the worker sent for the piece in progress
+    recent: deque = field(default_factory=lambda: deque(maxlen=AFFINITY))  # payloads it had last
+
+
+AFFINITY = 4   # payloads a worker is taken to keep (``worker._GRADING``, ``plan._BUILT`` keep at least as many)
+LOOKAHEAD = 64  # queued pieces looked at when one is chosen for a worker
+
+
+def _pick(queue: deque, w: _Worker, others: list[_Worker]) -> tuple:
+    """The next piece for ``w``: among the first ``LOOKAHEAD`` queued, one of a payload ``w`` had last (its
+    unpickled grading copy, or the instances and reference it built, are still there), else one of a
+    payload no other worker has had, else the first. The methods of one piece so go to one worker, which
+    builds (``plan.built_payload``) and unpickles the piece once instead of once per worker."""
+    taken = {p for o in others for p in o.recent}
+    fallback = None
+    for k, (i, call) in enumerate(queue):
+        if k >= LOOKAHEAD:
+            break
+        payload = call[0].payload
+        if payload in w.recent:
+            fallback = k
+            break
+        if fallback is None and payload not in taken:
+            fallback = k
+    k = fallback or 0
+    queue.rotate(-k)
+    item = queue.popleft()
+    queue.rotate(k)
+    return item
 
 
 class _Process:
@@ -187,6 +218,32 @@ class _Process:
     def put(self, blob: bytes) -> bytes:
         return blob
 
+    def start(self, plugins: tuple[str, ...] = (), specs: list[tuple[str, int, str]] = ()) -> list[str]:
+        """Start the pool and have each worker build the planned methods and warm them up
+        (``worker.warm``: imports, compiled kernels) before any piece is timed against a limit; returns what
+        failed (the pieces then meet the same error in their rows). A worker that dies meanwhile is replaced."""
+        from multiprocessing.connection import wait as wait_for
+
+        self.pool += [self._start() for _ in range(self.workers - len(self.pool))]
+        waiting = []
+        for w in self.pool:
+            try:
+                w.conn.send(("warm", plugins, list(specs)))
+                waiting.append(w)
+            except (OSError, BrokenPipeError):
+                self._replace(w)
+        failed: list[str] = []
+        while waiting:
+            ready = set(wait_for([w.conn for w in waiting] + [w.process.sentinel for w in waiting]))
+            for w in [w for w in waiting if w.conn in ready or w.process.sentinel in ready]:
+                waiting.remove(w)
+                try:
+                    _, _, problems_found = w.conn.recv()
+                    failed += [f for f in problems_found if f not in failed]
+                except (EOFError, OSError):
+                    self._replace(w)
+        return failed
+
     def _receive(self, w: _Worker):
         """Drain w's pipe: ("ok", result) / ("error", exc) when the piece ended, ("died", None) when the
         worker is gone, None when it only sent finished rows."""
@@ -250,7 +307,10 @@ class _Process:
         while queue or any(w.busy for w in self.pool):
             for w in self.pool:
                 if w.busy is None and queue:
-                    i, call = queue.popleft()
+                    i, call = _pick(queue, w, [o for o in self.pool if o is not w])
+                    if call[0].payload in w.recent:
+                        w.recent.remove(call[0].payload)
+                    w.recent.append(call[0].payload)
                     if i not in dispatched and before is not None:
                         call = (before(call[0]), *call[1:])
                     dispatched.add(i)

@@ -31,10 +31,11 @@ from ldbench.methods import BatchSolution, Method, Solution
 from . import results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
-from .plan import Blob, Streak, Task, TaskResult, TimingPayload, built_payload
+from .plan import Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
 
 _WORKER_METHODS: dict[tuple[tuple[str, ...], str, int, str], Method] = {}
-_GRADING: dict[tuple[str, int], object] = {}
+# grading copies of the pieces a worker had last: at most 16, of at most 20,000 instances together
+_GRADING = BoundedCache(16, 20_000, lambda entry: len(entry[0].pset))
 
 # In a worker of the ``process`` executor: the heartbeat the main process's watchdog reads (``guard``).
 HEARTBEAT = None
@@ -49,6 +50,23 @@ def _worker_method(plugins: tuple[str, ...], spec: str, index: int, hash_: str =
             methods.load_plugin(path)  # a no-op for a file loaded already
         _WORKER_METHODS[key] = methods.registry.configuration(spec, index)
     return _WORKER_METHODS[key]
+
+
+def warm(plugins: tuple[str, ...], specs: list[tuple[str, int, str]]) -> list[str]:
+    """Build the method configurations ``specs`` ((spec, index, hash)) as the pieces will, and call each
+    family's ``warm_up`` once, so that imports and compiled kernels are loaded before the first piece;
+    returns what failed, one line each."""
+    failed: list[str] = []
+    done: set[type] = set()
+    for spec, index, hash_ in specs:
+        try:
+            family = type(_worker_method(plugins, spec, index, hash_))
+            if family not in done:
+                done.add(family)
+                family.warm_up()
+        except Exception as exc:  # noqa: BLE001 - the method's rows will say what is wrong
+            failed.append(f"{spec}: {type(exc).__name__}: {exc}")
+    return failed
 
 
 class _Prints(dict):
@@ -81,8 +99,6 @@ def _grading_copy(task: Task, blob: bytes):
     if entry is None:
         payload = pickle.loads(blob)
         entry = payload, _Prints(payload.pset)
-        if len(_GRADING) >= 16:
-            _GRADING.pop(next(iter(_GRADING)))
         _GRADING[key] = entry
     return entry
 
@@ -153,7 +169,7 @@ def solve_runs(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray]
     rows = _Rows(n, report)
     wanted = np.zeros(n, dtype=bool)
     wanted[np.arange(n) if todo is None else np.asarray(todo, dtype=int)] = True
-    watch = Watch(pset.problems, [i for i in np.flatnonzero(wanted) if int(i) not in forced], prints)
+    watch = Watch(pset, [i for i in np.flatnonzero(wanted) if int(i) not in forced], prints)
     altered: set[int] = set()
     current = [-1]
     raised: dict[int, list[str]] = {}
@@ -324,7 +340,8 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
         pset, sol = pset[todo], _take(sol, todo)
         if ref is not None:
             ref = ref.take(todo)
-    frame = rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref)
+    # an arrow table made here, where the pieces run side by side, so that the main process only writes it
+    frame = results.table_of(rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref), "solutions")
     return TaskResult(task.kind, frame, task.units, 0.0, streak=streak)
 
 
