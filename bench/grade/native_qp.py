@@ -216,3 +216,6 @@ def reason() -> str:
 
 def available() -> bool:
     return reason() == ""
+
+
+reason()  # at import: the check costs about 20 ms, which must not fall into a method's timed call later
