@@ -31,7 +31,7 @@ from ldbench.methods import BatchSolution, Method, Solution
 from . import results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
-from .plan import Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
+from .plan import DIED, Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
 
 _WORKER_METHODS: dict[tuple[tuple[str, ...], str, int, str], Method] = {}
 # grading copies of the pieces a worker had last: at most 16, of at most 20,000 instances together
@@ -52,11 +52,19 @@ def _worker_method(plugins: tuple[str, ...], spec: str, index: int, hash_: str =
     return _WORKER_METHODS[key]
 
 
-def warm(plugins: tuple[str, ...], specs: list[tuple[str, int, str]]) -> list[str]:
+def warm(plugins: tuple[str, ...], specs: list[tuple[str, int, str]], sets: list[tuple[str, dict]] = ()) -> list[str]:
     """Build the method configurations ``specs`` ((spec, index, hash)) as the pieces will, and call each
-    family's ``warm_up`` once, so that imports and compiled kernels are loaded before the first piece;
-    returns what failed, one line each."""
+    family's ``warm_up`` once, so that imports and compiled kernels are loaded before the first piece; for
+    each of ``sets`` ((name, options), sets whose pieces this worker builds) build one instance and its
+    reference (the solvers' imports). Returns what failed, one line each."""
     failed: list[str] = []
+    for name, options in sets:
+        try:
+            from ldbench.bench.grade import reference
+
+            reference.compute_reference(problems.get_slice(name, 0, 1, **options))
+        except Exception as exc:  # noqa: BLE001 - the pieces will meet it again and say so
+            failed.append(f"set {name}: {type(exc).__name__}: {exc}")
     done: set[type] = set()
     for spec, index, hash_ in specs:
         try:
@@ -98,6 +106,7 @@ def _grading_copy(task: Task, blob: bytes):
     entry = _GRADING.get(key)
     if entry is None:
         payload = pickle.loads(blob)
+        payload.pset.share_derived()
         entry = payload, _Prints(payload.pset)
         _GRADING[key] = entry
     return entry
@@ -303,6 +312,8 @@ def run_task(task: Task, blob: bytes, plugins: tuple[str, ...], limits: Limits, 
                     result = _timing_task(task, blob, method, limits, g)
             _keep_warnings(result, caught)
     result.seconds = time.perf_counter() - t0
+    if task.kind == "solve":  # the piece's seconds: in the method's calls, in the whole task
+        result.parts.update(method=g.method_seconds, task=result.seconds)
     result.restart = g.out_of_memory  # memory a method holds on to would cost the next method its rows
     return result
 
@@ -321,9 +332,10 @@ def _keep_warnings(result: TaskResult, caught: list) -> None:
 
 
 def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guard, report) -> TaskResult:
-    blob = built_payload(task, blob)
+    blob, parts = built_payload(task, blob)
     graded, prints = _grading_copy(task, blob)
     payload = pickle.loads(blob)  # the method's own copy
+    payload.pset.share_derived()
     todo = np.asarray(task.todo)
     with memory_cap(limits.memory_mb):  # the method's calls only: grading below is the harness's business
         found = None
@@ -331,6 +343,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
             found = solve_batched(method, payload.pset, payload.runs, limits, task.streak, g, prints)
             if found is None:
                 payload = pickle.loads(blob)  # per-call solves on a copy the batch call never had
+                payload.pset.share_derived()
         if found is None:
             found = solve_runs(method, payload.pset, payload.runs, limits, todo, task.forced, task.streak, g,
                                report, prints)
@@ -342,7 +355,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
             ref = ref.take(todo)
     # an arrow table made here, where the pieces run side by side, so that the main process only writes it
     frame = results.table_of(rows_columns(pset, graded.indices[todo], method, task.hash, sol, ref), "solutions")
-    return TaskResult(task.kind, frame, task.units, 0.0, streak=streak)
+    return TaskResult(task.kind, frame, task.units, 0.0, streak=streak, parts=parts)
 
 
 def _batchable(method: Method, task: Task, pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
@@ -419,11 +432,11 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
         f[todo], eps[todo], iterations[todo] = redo.f[todo], redo.eps[todo], redo.info["iterations"][todo]
         status = status.copy()
         status[todo], message[todo] = redo.status[todo], redo.message[todo]
-    streak = Streak(streak.kind, streak.count) if streak is not None else Streak()
-    for i in np.concatenate(runs):
-        streak.add(str(status[i]), str(message[i]))
-        if streak.count:  # a timeout (or a death) call by call: the per-call path counts and skips
-            return None
+    # A timeout (or a death) call by call: the per-call path counts and skips. Otherwise each row ends any
+    # streak (``Streak.add``), and a piece goes through the batch only where none was running.
+    if (status == "timeout").any() or any(m.startswith(DIED) for m in message[status == "error"].tolist()):
+        return None
+    streak = Streak()
     out = BatchSolution(f, status, None if np.isnan(eps).all() else eps, message)
     out.info["iterations"] = iterations
     return out, streak
