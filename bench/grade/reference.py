@@ -205,9 +205,10 @@ def _decide_closed_form(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows,
 
 
 def _decide(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, status_a: str, fa: np.ndarray | None,
-            status_b: str, fb: np.ndarray | None) -> dict:
+            status_b: str, fb: np.ndarray | None, margin: float | None = None) -> dict:
     """The verdict on the two solvers' answers (module docstring): both certified by ``check_kkt`` and
-    agreeing, infeasible by both and the phase-one LP, or flagged with a note saying why."""
+    agreeing, infeasible by both and the phase-one LP, or flagged with a note saying why. ``margin`` is
+    the phase-one LP's value where it was computed already (``needs_phase_one``)."""
     out = _blank()
     if fa is not None and fb is not None:
         ka, kb = _kkt(w, L, Y, rows, fa), _kkt(w, L, Y, rows, fb)
@@ -225,7 +226,7 @@ def _decide(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, status_a: s
         out.update(verdict="optimal", active_bounds=active[:12], active_joint=bool(active[12:].any()))
         return out
     if status_a == "infeasible" and status_b == "infeasible":
-        margin = phase_one_rows(rows, L, Y)
+        margin = phase_one_rows(rows, L, Y) if margin is None else margin
         out["margin"] = margin
         if margin > INFEASIBLE_MARGIN:
             out["verdict"] = "infeasible"
@@ -243,8 +244,13 @@ def _decide(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: Rows, status_a: s
             return out
     out["note"] = f"daqp: {status_a}; quadprog: {status_b}"
     if "infeasible" in (status_a, status_b):
-        out["margin"] = phase_one_rows(rows, L, Y)
+        out["margin"] = phase_one_rows(rows, L, Y) if margin is None else margin
     return out
+
+
+def needs_phase_one(status_a: str, fa_given: bool, status_b: str, fb_given: bool) -> bool:
+    """Whether ``_decide`` solves the phase-one LP on these outcomes of the two solvers."""
+    return not (fa_given and fb_given) and "infeasible" in (status_a, status_b)
 
 
 _FLOAT_FIELDS = ("primal", "stationarity", "complementarity", "solver_gap", "margin", "grip_min")
@@ -262,8 +268,9 @@ def compute_reference(pset: problems.ProblemSet) -> Reference:
            **{k: np.full(n, np.nan) for k in _FLOAT_FIELDS}}
     contact = np.asarray(pset.contact_arrays["present"], dtype=bool) if n else np.zeros(0, bool)
     rigid = np.flatnonzero(~contact)
+    shapes = _arm_shapes(pset) if len(rigid) else []
     for start in range(0, len(rigid), reference_batch.CHUNK):
-        for idx, arms in _arm_groups(pset, rigid[start:start + reference_batch.CHUNK]):
+        for idx, arms in _arm_groups(pset, rigid[start:start + reference_batch.CHUNK], shapes):
             _rigid_reference(idx, weights[idx], L[idx], Y[idx], pset.lower[idx], pset.upper[idx], arms, out)
     pyramid = {"verdict": out["verdict"].copy(), "f": out["f"].copy(), "note": out["note"].copy()}
     for i in np.flatnonzero(contact):
@@ -292,17 +299,24 @@ def _store(out: dict, i: int, r: dict) -> None:
     out["active_contact"][i] = bool(r.get("active_contact", False))
 
 
-def _arm_groups(pset: problems.ProblemSet, idx: np.ndarray):
-    """The instances ``idx`` in groups of one arms shape: (positions, stacked arms fields or None)."""
-    every = pset.arm_dofs
-    dofs = [every[int(i)] for i in idx]
+def _arm_groups(pset: problems.ProblemSet, idx: np.ndarray, every: list | None = None):
+    """The instances ``idx`` in groups of one arms shape: (positions, stacked arms fields or None);
+    ``every`` is ``_arm_shapes(pset)`` if the caller has it already."""
+    every = _arm_shapes(pset) if every is None else every
+    dofs = [every[0]] * len(idx) if len(every) == 1 else [every[int(i)] for i in idx]
     for shape in dict.fromkeys(dofs):
         members = idx[[d == shape for d in dofs]]
         if shape is None:
-            yield members, None
+            yield (idx if len(members) == len(idx) else members), None
         else:
             sub = pset[members]
             yield members, {a: np.asarray(sub.arm_array(a)) for a in ("J1", "J2", "bias1", "bias2", "tau_max1", "tau_max2")}
+
+
+def _arm_shapes(pset: problems.ProblemSet) -> list:
+    """``pset.arm_dofs``, or the one shape of all its instances as a list of one."""
+    every = pset.arm_dofs
+    return every[:1] if every and every.count(every[0]) == len(every) else every
 
 
 def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarray, lower: np.ndarray,
@@ -327,10 +341,12 @@ def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarra
     qp = np.flatnonzero(limited & ~equal)
     if not qp.size:
         return
-    sub = reference_batch.StackedRows(rows.G[qp], rows.lower[qp], rows.upper[qp], rows.n_joint)
-    w, L, Y = w[qp], L[qp], Y[qp]
+    if qp.size < len(idx):
+        rows = reference_batch.StackedRows(rows.G[qp], rows.lower[qp], rows.upper[qp], rows.n_joint)
+        w, L, Y = w[qp], L[qp], Y[qp]
+    sub = rows
     status_a, fa, status_b, fb = reference_batch.solve_pair(w, L, Y, sub)
-    ka, kb = reference_batch.kkt_batch(w, L, Y, sub, fa), reference_batch.kkt_batch(w, L, Y, sub, fb)
+    ka, kb = reference_batch.kkt_pair(w, L, Y, sub, fa, fb)
     with np.errstate(invalid="ignore"):
         gap = reference_batch.solver_gap(fa, fb)
     sure = ka["sure"] & kb["sure"] & (gap <= AGREE_TOL)
@@ -344,9 +360,14 @@ def _rigid_reference(idx: np.ndarray, w: np.ndarray, L: np.ndarray, Y: np.ndarra
     out["solver_gap"][ok] = gap[sure]
     out["active_bounds"][ok] = active[:, :12]
     out["active_joint"][ok] = active[:, 12:].any(axis=1)
-    for t in np.flatnonzero(~sure):
+    rest = np.flatnonzero(~sure)
+    lp = rest[[needs_phase_one(status_a[t], status_a[t] == "optimal", status_b[t], status_b[t] == "optimal")
+               for t in rest]]
+    margin = dict(zip(lp, reference_batch.phase_one_batch(
+        reference_batch.StackedRows(sub.G[lp], sub.lower[lp], sub.upper[lp], sub.n_joint), L[lp], Y[lp])))
+    for t in rest:
         _store(out, where[t], _decide(w[t], L[t], Y[t], sub.rows(t), status_a[t], fa[t] if status_a[t] == "optimal" else None,
-                                      status_b[t], fb[t] if status_b[t] == "optimal" else None))
+                                      status_b[t], fb[t] if status_b[t] == "optimal" else None, margin.get(t)))
 
 
 # ----------------------------------------------------------------------------------------------------
