@@ -23,8 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import native_qp
 from .certificate import (
     ACTIVE_TOL, AGREE_TOL, CANDIDATE_TOL, COMPLEMENTARITY_TOL, PRIMAL_TOL, STATIONARITY_TOL, Rows,
+    solve_phase_one,
 )
 
 CHUNK = 2048   # instances per chunk: the stacked rows take about 1.2 KB (more with arms) per instance
@@ -32,6 +34,7 @@ SURE = 1e-2    # a residual at most SURE x its tolerance cannot cross it by roun
 _RANK_TOL = 1e-10
 _TINY = np.finfo(float).tiny
 _DAQP_INF = 1e30
+_QUADPROG_ERRORS = {2: "matrix G is not positive definite"}  # qpgen2_'s codes, in the wrapper's words
 
 
 @dataclass(frozen=True)
@@ -76,52 +79,47 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
     """``certificate._kkt`` for n instances at once (module docstring): ``primal``, ``stationarity``,
     ``complementarity`` (n,), ``active_lower``, ``active_upper`` (n, m) and ``sure`` (n,), True where the
     instance is certified (every residual at most ``SURE`` x its tolerance, multipliers unique and > 0)."""
-    n, m = rows.lower.shape
-    G = rows.G
-    finite = np.isfinite(f).all(axis=1)
-    f = np.where(finite[:, None], f, 0.0)
-    absf = np.abs(f)
-    r = np.abs(np.einsum("nij,nj->ni", L, f) - Y)
-    size = np.maximum(np.abs(Y), np.einsum("nij,nj->ni", np.abs(L), absf))
-    residual = np.maximum(r[:, :3].max(axis=1) / np.maximum(size[:, :3].max(axis=1), _TINY),
-                          r[:, 3:].max(axis=1) / np.maximum(size[:, 3:].max(axis=1), _TINY))
-    if rows.n_joint == 0 and m == 12:  # G = I: G f is f and |G| |f| is |f|, exactly
-        g, row_size = f, np.maximum(absf, absf.max(axis=1)[:, None])
-    else:
-        g = np.einsum("nij,nj->ni", G, f)
-        absG = np.abs(G)
-        row_size = np.maximum(np.einsum("nij,nj->ni", absG, absf), absG.max(axis=2) * absf.max(axis=1)[:, None])
-    up_slack = rows.upper - g
-    lo_slack = g - rows.lower
-    unit_up = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.upper), np.abs(rows.upper), 0.0)), _TINY)
-    unit_lo = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.lower), np.abs(rows.lower), 0.0)), _TINY)
-    excess = np.maximum(np.maximum(-up_slack / unit_up, -lo_slack / unit_lo), 0.0)
-    primal = np.maximum(residual, excess.max(axis=1, initial=0.0))
+    return _kkt_many(w, L, Y, rows, [f])[0]
 
-    # Stationarity: -grad = L^T nu + sum over candidate rows of (+G_j or -G_j) mu_j, mu_j >= 0.
-    grad = w * f
-    cand_up = up_slack <= CANDIDATE_TOL * unit_up
-    cand_lo = lo_slack <= CANDIDATE_TOL * unit_lo
-    count = cand_up.sum(axis=1) + cand_lo.sum(axis=1)
-    stationarity, comp = np.empty(n), np.empty(n)
-    full_rank, positive = np.empty(n, bool), np.empty(n, bool)
-    fw = np.einsum("ni,ni->n", f, grad)
-    # one least-squares solve per group of instances with the same number c of candidate rows
+
+def kkt_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, fa: np.ndarray, fb: np.ndarray
+             ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``kkt_batch`` of two answers of the same instances, the same numbers: where both answers have the
+    same rows near a limit the least-squares system of their multipliers has the same matrix, whose QR
+    factors are computed once."""
+    ka, kb = _kkt_many(w, L, Y, rows, [fa, fb])
+    return ka, kb
+
+
+def _kkt_many(w, L, Y, rows: StackedRows, answers: list) -> list[dict[str, np.ndarray]]:
+    parts = [_residuals(w, L, Y, rows, f) for f in answers]
+    n, m = rows.lower.shape
+    k = len(answers)
+    # Stationarity: -grad = L^T nu + sum over candidate rows of (+G_j or -G_j) mu_j, mu_j >= 0, for the k n
+    # (answer, instance) pairs at once; pair a n + i is instance i's answer a.
+    joint = {name: np.concatenate([p[name] for p in parts]) for name in
+             ("grad", "cand_up", "cand_lo", "up_slack", "lo_slack", "fw")}
+    count = joint["cand_up"].sum(axis=1) + joint["cand_lo"].sum(axis=1)
+    stationarity, comp = np.empty(k * n), np.empty(k * n)
+    full_rank, positive = np.empty(k * n, bool), np.empty(k * n, bool)
+    G = rows.G
+    # one least-squares solve per group of pairs with the same number c of candidate rows
     for c in np.unique(count):
         members = np.flatnonzero(count == c)
         if 6 + c > 12:  # more columns than the 12 rows: the multipliers cannot be unique
             stationarity[members], comp[members] = np.nan, np.nan
             full_rank[members], positive[members] = False, False
             continue
+        inst = members % n
         # candidates in the order of _kkt: upper-limit rows in row order, then lower-limit rows in row order
-        order = np.argsort(np.where(np.concatenate([cand_up[members], cand_lo[members]], axis=1), np.arange(2 * m),
-                                    2 * m), axis=1, kind="stable")[:, :c]
+        order = np.argsort(np.where(np.concatenate([joint["cand_up"][members], joint["cand_lo"][members]], axis=1),
+                                    np.arange(2 * m), 2 * m), axis=1, kind="stable")[:, :c]
         row, sign = order % m, np.where(order < m, 1.0, -1.0)
         cols = np.empty((len(members), 12, 6 + c))
-        cols[:, :, :6] = L[members].transpose(0, 2, 1)
-        cols[:, :, 6:] = (G[members[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
-        g_m = grad[members]
-        q, rr = np.linalg.qr(cols)
+        cols[:, :, :6] = L[inst].transpose(0, 2, 1)
+        cols[:, :, 6:] = (G[inst[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
+        g_m = joint["grad"][members]
+        q, rr = _qr_shared(cols, members, order, n)
         diag = np.abs(np.diagonal(rr, axis1=1, axis2=2))
         rank_ok = diag.min(axis=1) > _RANK_TOL * np.maximum(diag.max(axis=1), _TINY)
         rr = np.where(rank_ok[:, None, None], rr, np.eye(6 + c))
@@ -132,59 +130,185 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
                                  / np.maximum(terms.max(axis=1), _TINY))
         mu = np.zeros((len(members), m))
         np.add.at(mu, (np.arange(len(members))[:, None], row), mult * sign)
-        slack = np.where(mu > 0, up_slack[members], np.where(mu < 0, lo_slack[members], 0.0))
-        comp[members] = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(fw[members], _TINY)
+        slack = np.where(mu > 0, joint["up_slack"][members], np.where(mu < 0, joint["lo_slack"][members], 0.0))
+        comp[members] = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(joint["fw"][members], _TINY)
         full_rank[members], positive[members] = rank_ok, (mult > 0).all(axis=1)
-    sure = (finite & full_rank & positive & (primal <= SURE * PRIMAL_TOL)
-            & (stationarity <= SURE * STATIONARITY_TOL) & (comp <= SURE * COMPLEMENTARITY_TOL))
-    return {"primal": primal, "stationarity": stationarity, "complementarity": comp,
-            "active_lower": lo_slack <= ACTIVE_TOL * unit_lo, "active_upper": up_slack <= ACTIVE_TOL * unit_up,
-            "sure": sure}
+    out = []
+    for a, p in enumerate(parts):
+        mine = slice(a * n, (a + 1) * n)
+        st, cp = stationarity[mine], comp[mine]
+        sure = (p["finite"] & full_rank[mine] & positive[mine] & (p["primal"] <= SURE * PRIMAL_TOL)
+                & (st <= SURE * STATIONARITY_TOL) & (cp <= SURE * COMPLEMENTARITY_TOL))
+        out.append({"primal": p["primal"], "stationarity": st, "complementarity": cp,
+                    "active_lower": p["lo_slack"] <= ACTIVE_TOL * p["unit_lo"],
+                    "active_upper": p["up_slack"] <= ACTIVE_TOL * p["unit_up"], "sure": sure})
+    return out
+
+
+def _qr_shared(cols: np.ndarray, members: np.ndarray, order: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.linalg.qr(cols)``, each matrix factored once: a pair whose instance's first answer is in the
+    same group with the same candidate rows in the same order has the same matrix, and takes its factors."""
+    first = np.searchsorted(members, members % n)  # where the same instance's first answer would be
+    first = np.minimum(first, len(members) - 1)
+    same = (members >= n) & (members[first] == members % n) & (order == order[first]).all(axis=1)
+    if not same.any():
+        return np.linalg.qr(cols)
+    fresh = np.flatnonzero(~same)
+    source = np.empty(len(cols), dtype=np.intp)  # the factored matrix each pair takes: its own or its first's
+    source[fresh] = np.arange(len(fresh))
+    source[same] = source[first[same]]
+    q, rr = np.linalg.qr(cols[fresh])
+    return q[source], rr[source]
+
+
+def _residuals(w, L, Y, rows: StackedRows, f: np.ndarray) -> dict[str, np.ndarray]:
+    """The parts of ``kkt_batch`` that need no multipliers: the primal residual, slacks, units, the rows
+    near a limit, the gradient ``W f``."""
+    G = rows.G
+    finite = np.isfinite(f).all(axis=1)
+    f = np.where(finite[:, None], f, 0.0)
+    absf = np.abs(f)
+    r = np.abs(np.einsum("nij,nj->ni", L, f) - Y)
+    size = np.maximum(np.abs(Y), np.einsum("nij,nj->ni", np.abs(L), absf))
+    residual = np.maximum(r[:, :3].max(axis=1) / np.maximum(size[:, :3].max(axis=1), _TINY),
+                          r[:, 3:].max(axis=1) / np.maximum(size[:, 3:].max(axis=1), _TINY))
+    if rows.n_joint == 0 and G.shape[1] == 12:  # G = I: G f is f and |G| |f| is |f|, exactly
+        g, row_size = f, np.maximum(absf, absf.max(axis=1)[:, None])
+    else:
+        g = np.einsum("nij,nj->ni", G, f)
+        absG = np.abs(G)
+        row_size = np.maximum(np.einsum("nij,nj->ni", absG, absf), absG.max(axis=2) * absf.max(axis=1)[:, None])
+    up_slack = rows.upper - g
+    lo_slack = g - rows.lower
+    unit_up = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.upper), np.abs(rows.upper), 0.0)), _TINY)
+    unit_lo = np.maximum(np.maximum(row_size, np.where(np.isfinite(rows.lower), np.abs(rows.lower), 0.0)), _TINY)
+    excess = np.maximum(np.maximum(-up_slack / unit_up, -lo_slack / unit_lo), 0.0)
+    grad = w * f
+    return {"finite": finite, "primal": np.maximum(residual, excess.max(axis=1, initial=0.0)),
+            "up_slack": up_slack, "lo_slack": lo_slack, "unit_up": unit_up, "unit_lo": unit_lo, "grad": grad,
+            "cand_up": up_slack <= CANDIDATE_TOL * unit_up, "cand_lo": lo_slack <= CANDIDATE_TOL * unit_lo,
+            "fw": np.einsum("ni,ni->n", f, grad)}
 
 
 def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -> tuple[list, np.ndarray, list, np.ndarray]:
     """DAQP and quadprog on every instance (rows without an equality row ``lower == upper``; see
-    ``certificate._solve_daqp`` and ``_solve_quadprog``, whose inputs these are, number for number):
-    the two lists of statuses and the two answers (n, 12), NaN where a solver gave none."""
-    import daqp
-    import quadprog
-
+    ``certificate._solve_daqp`` and ``_solve_quadprog``, whose inputs these are, number for number), through
+    their C entry points (``native_qp``) or, where those cannot be trusted, their Python wrappers: the two
+    lists of statuses and the two answers (n, 12), NaN where a solver gave none."""
     n, m = rows.lower.shape
-    H = np.ascontiguousarray(np.einsum("ni,ij->nij", w, np.eye(12)))
+    direct = native_qp.available()
+    H = np.zeros((n, 12, 12))
+    H[:, np.arange(12), np.arange(12)] = w
     A = np.ascontiguousarray(np.concatenate([rows.G[:, 12:], L], axis=1))
     d_upper = np.ascontiguousarray(np.concatenate([np.where(np.isfinite(rows.upper), rows.upper, _DAQP_INF), Y], axis=1))
     d_lower = np.ascontiguousarray(np.concatenate([np.where(np.isfinite(rows.lower), rows.lower, -_DAQP_INF), Y], axis=1))
     sense = np.zeros(m + 6, dtype=np.intc)
     sense[-6:] = 5
-    zeros = np.zeros(12)
-    status_a, status_b = ["optimal"] * n, ["optimal"] * n
-    fa, fb = np.full((n, 12), np.nan), np.full((n, 12), np.nan)
-    for i in range(n):
-        x, _, exitflag, _ = daqp.solve(H[i], zeros, A[i], d_upper[i], d_lower[i], sense, primal_tol=1e-12,
-                                       iter_limit=10000)
-        if exitflag >= 1:
-            fa[i] = x
-        else:
-            status_a[i] = "infeasible" if exitflag in (-1, -6) else f"daqp exitflag {exitflag}"
+    x, flag = (native_qp.solve_daqp if direct else _daqp_wrapped)(H, A, d_upper, d_lower, sense)
+    solved = flag >= 1
+    fa = np.where(solved[:, None], x, np.nan)
+    status_a = ["optimal"] * n
+    for i in np.flatnonzero(~solved):
+        status_a[i] = "infeasible" if flag[i] in (-1, -6) else f"daqp exitflag {flag[i]}"
     # quadprog: C^T x >= b with L f = Y first; the columns depend on which limits are finite, so the
-    # instances are grouped by that pattern and each group's matrices are built at once.
+    # instances are grouped by that pattern and each group's matrices are built at once (as C^T: row j of
+    # Ct is column j of C, the layout of the wrapper's Fortran copy).
+    fb, status_b = np.full((n, 12), np.nan), ["optimal"] * n
     up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
-    pattern = np.packbits(np.concatenate([up, lo], axis=1), axis=1)
-    _, group = np.unique(pattern, axis=0, return_inverse=True)
-    for g in np.unique(group):
-        members = np.flatnonzero(group.reshape(-1) == g)
-        u, l = up[members[0]], lo[members[0]]
-        Gm = rows.G[members]
-        C = np.ascontiguousarray(np.concatenate([L[members].transpose(0, 2, 1), -Gm[:, u].transpose(0, 2, 1),
-                                                 Gm[:, l].transpose(0, 2, 1)], axis=2))
-        b = np.ascontiguousarray(np.concatenate([Y[members], -rows.upper[members][:, u], rows.lower[members][:, l]],
-                                                axis=1))
-        for j, i in enumerate(members):
-            try:
-                fb[i] = quadprog.solve_qp(H[i], zeros, C[j], b[j], 6)[0]
-            except ValueError as exc:
-                status_b[i] = "infeasible" if "inconsistent" in str(exc) else f"quadprog: {exc}"
+    if up.all() and lo.all():
+        groups = [np.arange(n)] if n else []
+    else:
+        _, group = np.unique(np.packbits(np.concatenate([up, lo], axis=1), axis=1), axis=0, return_inverse=True)
+        group = group.reshape(-1)
+        groups = [np.flatnonzero(group == g) for g in np.unique(group)]
+    for members in groups:
+        u, l = np.flatnonzero(up[members[0]]), np.flatnonzero(lo[members[0]])
+        every = len(members) == n
+        Gm, Lm = (rows.G, L) if every else (rows.G[members], L[members])
+        Ct = np.empty((len(members), 6 + len(u) + len(l), 12))
+        Ct[:, :6] = Lm
+        np.negative(Gm if len(u) == m else Gm[:, u], out=Ct[:, 6:6 + len(u)])
+        Ct[:, 6 + len(u):] = Gm if len(l) == m else Gm[:, l]
+        b = np.empty((len(members), Ct.shape[1]))
+        b[:, :6] = Y if every else Y[members]
+        np.negative((rows.upper if every else rows.upper[members])[:, u], out=b[:, 6:6 + len(u)])
+        b[:, 6 + len(u):] = (rows.lower if every else rows.lower[members])[:, l]
+        x, code = (native_qp.solve_quadprog if direct else _quadprog_wrapped)(H if every else H[members], Ct, b, 6)
+        fb[members[code == 0]] = x[code == 0]
+        for i, c in zip(members[code != 0], code[code != 0]):
+            status_b[i] = "infeasible" if c == 1 else f"quadprog: {_QUADPROG_ERRORS.get(c, c)}"
     return status_a, fa, status_b, fb
+
+
+def _daqp_wrapped(H, A, upper, lower, sense):
+    """``native_qp.solve_daqp`` through ``daqp.solve``."""
+    import daqp
+
+    x, flag = np.full((len(H), H.shape[1]), np.nan), np.empty(len(H), dtype=np.intc)
+    zeros = np.zeros(H.shape[1])
+    for i in range(len(H)):
+        x[i], _, flag[i], _ = daqp.solve(H[i], zeros, A[i], upper[i], lower[i], sense, primal_tol=1e-12,
+                                         iter_limit=10000)
+    return x, flag
+
+
+def _quadprog_wrapped(H, Ct, b, meq):
+    """``native_qp.solve_quadprog`` through ``quadprog.solve_qp``; the code is the error message where the
+    wrapper raises one other than inconsistent constraints."""
+    import quadprog
+
+    x, code = np.full((len(H), H.shape[1]), np.nan), np.zeros(len(H), dtype=object)
+    zeros = np.zeros(H.shape[1])
+    for i in range(len(H)):
+        try:
+            x[i] = quadprog.solve_qp(H[i], zeros, np.ascontiguousarray(Ct[i].T), b[i], meq)[0]
+        except ValueError as exc:
+            code[i] = 1 if "inconsistent" in str(exc) else str(exc)
+    return x, code
+
+
+def phase_one_batch(rows: StackedRows, L: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """``certificate.phase_one_rows`` of n instances (n,), in order: the LPs' matrices are built for each
+    group of instances with the same finite limits at once, and each LP is the one ``phase_one_rows``
+    passes to HiGHS, number for number."""
+    n, m = rows.lower.shape
+    if not n:
+        return np.zeros(0)
+    up, lo = np.isfinite(rows.upper), np.isfinite(rows.lower)
+    # Rows.scale: the largest finite |limit| of a row, else 1 (every stacked row is a bound or joint row)
+    scale = np.maximum(np.where(lo, np.abs(rows.lower), 0.0), np.where(up, np.abs(rows.upper), 0.0))
+    scale = np.where(scale > 0, scale, 1.0)
+    margins, lp = np.zeros(n), [None] * n
+    _, group = np.unique(np.packbits(np.concatenate([up, lo], axis=1), axis=1), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    for g in np.unique(group):
+        members = np.flatnonzero(group == g)
+        u, l = np.flatnonzero(up[members[0]]), np.flatnonzero(lo[members[0]])
+        if not (len(u) or len(l)):
+            continue  # nothing to violate: 0
+        n_ub = len(u) + len(l)
+        A = np.zeros((len(members), n_ub + 6, 13))
+        A[:, :len(u), :12] = rows.G[members][:, u]
+        A[:, :len(u), 12] = -scale[members][:, u]
+        A[:, len(u):n_ub, :12] = -rows.G[members][:, l]
+        A[:, len(u):n_ub, 12] = -scale[members][:, l]
+        A[:, n_ub:, :12] = L[members]
+        At = np.ascontiguousarray(A.transpose(0, 2, 1))          # (k, 13, rows): column after column
+        nonzero = At != 0
+        start = np.zeros((len(members), 13), dtype=np.int32)
+        np.cumsum(nonzero.sum(axis=2)[:, :-1], axis=1, out=start[:, 1:])
+        count = nonzero.reshape(len(members), -1).sum(axis=1)
+        ends = np.cumsum(count)
+        index = np.nonzero(nonzero)[2].astype(np.int32)
+        value = At[nonzero]
+        bound = np.concatenate([rows.upper[members][:, u], -rows.lower[members][:, l]], axis=1)
+        for t, i in enumerate(members):
+            a, z = ends[t] - count[t], ends[t]
+            lp[i] = (start[t], index[a:z], value[a:z], bound[t], Y[i])
+    for i in range(n):  # in the instances' order, as the per-instance code solves them
+        if lp[i] is not None:
+            margins[i] = solve_phase_one(*lp[i])
+    return margins
 
 
 def solver_gap(fa: np.ndarray, fb: np.ndarray) -> np.ndarray:
