@@ -11,10 +11,10 @@ from .rigid_body import (
     skew,
     stacked_grasp_matrix,
 )
-from .sets import available_sets, default_sets, get_set, get_slice, set_info, set_size
+from .sets import SliceRecipe, available_sets, default_sets, get_set, get_slice, set_info, set_size, slice_recipes
 
 __all__ = [
-    "Arms", "Contact", "LoadProblem", "ProblemError", "ProblemSet", "STANDARD_GRAVITY", "available_sets",
-    "default_sets", "get_set", "get_slice", "grasp_matrix", "grasp_matrix_inv", "null_space", "object_wrench",
-    "set_info", "set_size", "skew", "stacked_grasp_matrix",
+    "Arms", "Contact", "LoadProblem", "ProblemError", "ProblemSet", "STANDARD_GRAVITY", "SliceRecipe",
+    "available_sets", "default_sets", "get_set", "get_slice", "grasp_matrix", "grasp_matrix_inv", "null_space",
+    "object_wrench", "set_info", "set_size", "skew", "slice_recipes", "stacked_grasp_matrix",
 ]

@@ -4,9 +4,13 @@
 (part of the default run), ``build(**options) -> ProblemSet`` and ``count(**options) -> int`` (the number
 of instances ``build`` makes, computed without building them); optionally ``build_slice(start, stop,
 **options) -> ProblemSet``, instances ``start`` to ``stop - 1`` of ``build(**options)`` bit for bit,
-without building the others (``get_slice`` cuts the whole set where a module has none).
+without building the others (``get_slice`` cuts the whole set where a module has none), and with it
+``stream_states(starts, **options) -> list``: for each start, a small picklable state from which
+``build_slice(start, stop, **options, state=state)`` builds the piece without going over the instances
+before it (a set drawn from one random stream walks the stream once for all the starts).
 
-``available_sets()`` lists them, ``get_set(name, **options)`` builds one after checking its options.
+``available_sets()`` lists them, ``get_set(name, **options)`` builds one after checking its options,
+``get_slice`` builds a piece, ``slice_recipes`` describes pieces for workers to build (``SliceRecipe``).
 """
 
 from __future__ import annotations
@@ -137,24 +141,74 @@ def get_set(name: str, **options) -> ProblemSet:
     return pset
 
 
+def _check_range(name: str, start, stop, n: int) -> None:
+    if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer)) and 0 <= start <= stop <= n):
+        raise ProblemError(f"set {name!r}: slice ({start!r}, {stop!r}) breaks the rule 0 <= start <= stop <= {n} "
+                           f"(the number of instances), both integers")
+
+
+def _slice(info: SetInfo, resolved: dict, start: int, stop: int, state: Any = None) -> ProblemSet:
+    build_slice = getattr(info.module, "build_slice", None)
+    if build_slice is None:
+        pset = info.module.build(**resolved)[start:stop]
+    elif state is None:
+        pset = build_slice(start, stop, **resolved)
+    else:
+        pset = build_slice(start, stop, **resolved, state=state)
+    pset.options = resolved
+    pset.meta.setdefault("description", info.description)
+    return pset
+
+
 def get_slice(name: str, start: int, stop: int, **options) -> ProblemSet:
     """Instances ``start`` to ``stop - 1`` of ``get_set(name, **options)``, bit-identical to them, so that a
     worker can build its own piece of a set. A set module that can build a piece without the rest defines
     ``build_slice(start, stop, **options)``; otherwise the whole set is built and cut."""
     info = set_info(name)
     resolved = resolve_options(name, options)
+    _check_range(name, start, stop, int(info.module.count(**resolved)))
+    return _slice(info, resolved, int(start), int(stop))
+
+
+@dataclass(frozen=True)
+class SliceRecipe:
+    """A piece of a named set, to be built where it is used: ``build()`` gives the same instances as
+    ``get_slice(name, start, stop, **options)``, bit for bit. ``state`` is the set module's state for
+    ``start`` (``stream_states``), None where it has none; with it the piece costs its own instances only.
+    A recipe is a few hundred bytes pickled, for a driver to hand to a worker."""
+
+    name: str
+    start: int
+    stop: int
+    options: Mapping[str, Any]
+    state: Any = None
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+    def build(self) -> ProblemSet:
+        info = set_info(self.name)
+        return _slice(info, resolve_options(self.name, self.options), self.start, self.stop, self.state)
+
+
+def slice_recipes(name: str, bounds, **options) -> list[SliceRecipe]:
+    """One ``SliceRecipe`` per ``(start, stop)`` of ``bounds``; a set module with ``stream_states`` gives
+    every recipe its state, all from one pass over the set's stream (``random``: about 0.3 us per instance up
+    to the last start), so that a driver describes the pieces of a large set cheaply and each worker
+    builds its own in time proportional to its length."""
+    info = set_info(name)
+    resolved = resolve_options(name, options)
     n = int(info.module.count(**resolved))
-    if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer)) and 0 <= start <= stop <= n):
-        raise ProblemError(f"set {name!r}: slice ({start!r}, {stop!r}) breaks the rule 0 <= start <= stop <= {n} "
-                           f"(the number of instances), both integers")
-    build_slice = getattr(info.module, "build_slice", None)
-    if build_slice is not None:
-        pset = build_slice(int(start), int(stop), **resolved)
+    bounds = [tuple(b) for b in bounds]
+    for start, stop in bounds:
+        _check_range(name, start, stop, n)
+    states = getattr(info.module, "stream_states", None)
+    if states is None or getattr(info.module, "build_slice", None) is None:
+        found = [None] * len(bounds)
     else:
-        pset = info.module.build(**resolved)[int(start):int(stop)]
-    pset.options = resolved
-    pset.meta.setdefault("description", info.description)
-    return pset
+        found = states([int(start) for start, _ in bounds], **resolved)
+    return [SliceRecipe(name, int(start), int(stop), dict(resolved), state)
+            for (start, stop), state in zip(bounds, found)]
 
 
 def rng_for(name: str, options: Mapping[str, Any]) -> np.random.Generator:
