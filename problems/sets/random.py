@@ -207,21 +207,21 @@ def _norms(r: np.ndarray) -> np.ndarray:
     return np.sqrt(np.matmul(r[:, None, :], r[:, :, None])[:, 0, 0])
 
 
-def _names(start: int, stop: int) -> np.ndarray:
-    """``np.array([f"random-{k:05d}" for k in range(start, stop)], dtype=str)``, written as code points."""
-    if stop <= start:
-        return np.array([], dtype=str)
-    k = np.arange(start, stop)
-    powers = 10 ** np.arange(1, 19)
-    digits = np.maximum(5, np.searchsorted(powers, k, side="right") + 1)  # of k, at least 5 (zero-padded)
+def _names(start: int, stop: int, size: int) -> np.ndarray:
+    """The names ``f"random-{k:05d}"`` of instances ``start`` to ``stop - 1`` as one array of the width
+    ``np.array(names, dtype=str)`` gives the whole set's names (so that a piece is the cut of the whole, its
+    column's dtype included), written as code points."""
     prefix = np.array(list(NAME + "-")).view(np.uint32)
-    width = len(prefix) + int(digits[-1])
+    powers = 10 ** np.arange(1, 19)
+    width = len(prefix) + max(5, len(str(size - 1)))
+    k = np.arange(start, stop)
+    digits = np.maximum(5, np.searchsorted(powers, k, side="right") + 1)  # of k, at least 5 (zero-padded)
     exponent = digits[:, None] - 1 - np.arange(width - len(prefix))  # of each place, < 0 past the last digit
     places = ord("0") + k[:, None] // 10 ** np.maximum(exponent, 0) % 10
     points = np.empty((len(k), width), dtype=np.uint32)
     points[:, :len(prefix)] = prefix
     points[:, len(prefix):] = np.where(exponent >= 0, places, 0)  # code point 0 ends a shorter name
-    return points.view(f"<U{width}")[:, 0]
+    return points.view(f"<U{width}").reshape(len(k))
 
 
 def build(size: int) -> ProblemSet:
@@ -269,7 +269,7 @@ def build_slice(start: int, stop: int, size: int, state: dict | None = None) -> 
         cols[key][moving_rows] = 0.0 + _MOTION_SCALES[k] * normals[moving_rows, 3 * k:3 * k + 3]
     cols["upper"], cols["lower"] = upper, -upper
     cols["set"] = np.full(n, NAME)
-    cols["name"] = _names(start, stop)
+    cols["name"] = _names(start, stop, size)
     cols["family"] = np.where(moving_rows, "moving", "static")
     meta = {"construction": {"static_fraction": STATIC_FRACTION, **{k: list(v) for k, v in BOUND_RULE.items()},
                              "force_bound": "|F_ij| <= u_i m g", "torque_bound": "|n_ij| <= v_i m g |r_i|"}}
