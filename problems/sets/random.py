@@ -66,9 +66,11 @@ def count(size: int) -> int:
 _UNIFORMS = (("mass", 1.0, 20.0, 1), ("dims", 0.1, 1.0, 3), ("offsets", -0.3, 0.3, 4), ("moving", 0.0, 1.0, 1),
              ("u", *BOUND_RULE["force_factor"], 2), ("v", *BOUND_RULE["torque_factor"], 2))
 _MOTION_SCALES = (1.5, 1.0, 2.0)  # standard deviations of accel, omega, alpha (per component)
-# The kernel is used where numba is imported already (loading it then costs well under a second, once per
-# process) or for draws of at least this many instances, which repay importing numba.
+# The kernel is used where numba is imported already (as in every process of a run: the method registry
+# imports it; loading the kernel then costs about half a second, once per process) or for draws of at least
+# KERNEL_FROM instances, which repay importing numba. KERNEL = True or False forces one way (benchmarks).
 KERNEL_FROM = 100_000
+KERNEL: bool | None = None
 _KERNEL = None
 
 
@@ -127,7 +129,7 @@ def _consume(rng: np.random.Generator, n: int, keep: bool, kernel: bool | None =
     uniforms, quaternion = np.empty((rows, 13)), np.empty((rows, 4))
     axis, motion = np.empty(rows, dtype=np.int64), np.zeros((rows, 9))
     if kernel is None:
-        kernel = n >= KERNEL_FROM or (n > 0 and "numba" in sys.modules)
+        kernel = KERNEL if KERNEL is not None else n >= KERNEL_FROM or (n > 0 and "numba" in sys.modules)
     draw = _kernel() if kernel else _consume_numpy
     if n:
         draw(rng, n, keep, STATIC_FRACTION, uniforms, quaternion, axis, motion)
