@@ -194,3 +194,26 @@ def test_a_set_without_stream_states_gets_recipes_that_cut_the_whole():
     whole = problems.get_set("beam")
     for r in recipes:
         assert_same_columns(pickle.loads(pickle.dumps(r)).build(), whole[r.start:r.stop])
+
+
+def test_pieces_without_a_state_start_from_the_states_this_process_passed(monkeypatch):
+    """Pieces in any order are cuts of the whole; one that starts where another ended draws nothing more."""
+    size = 900
+    whole = problems.get_set("random", size=size)
+    monkeypatch.setattr(random_module, "_CHECKPOINTS", {})
+    dropped = []
+    consume = random_module._consume
+
+    def counting(rng, n, keep, kernel=None):
+        if not keep:
+            dropped.append(n)
+        return consume(rng, n, keep, kernel)
+
+    monkeypatch.setattr(random_module, "_consume", counting)
+    for start, stop in [(600, 700), (100, 200), (200, 350), (650, 660), (700, 900), (0, 30), (350, 351)]:
+        assert_same_columns(problems.get_slice("random", start, stop, size=size), whole[start:stop])
+    # walks: to 600 from the seed, to 100 from the seed, none to 200 (a piece ended there), 50 from 600 to 650,
+    # none to 700, 0 and 350
+    assert dropped == [600, 100, 50]
+    (state,) = random_module.stream_states([800], size=size)  # from the state at 700
+    assert dropped == [600, 100, 50, 100] and state == random_module.stream_states([800], size=size)[0]

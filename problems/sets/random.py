@@ -14,6 +14,7 @@ infeasible; the measured fractions are in the set's metadata (``fractions``).
 from __future__ import annotations
 
 import sys
+import threading
 
 import numpy as np
 
@@ -145,30 +146,67 @@ def _check_size(size) -> None:
         raise ProblemError(f"set 'random': option size={size!r} breaks the rule size >= 1")
 
 
+# The generator's states this process has passed (at the starts and ends of the pieces it built and the
+# starts it walked to), by size: a piece without a state starts from the nearest one at or before its
+# start, so that pieces handed out in order cost their own instances and the gap since the last one.
+_CHECKPOINTS: dict[int, dict[int, dict]] = {}
+_CHECKPOINTS_PER_SIZE, _CHECKPOINT_SIZES = 1024, 4
+_CHECKPOINT_LOCK = threading.Lock()
+
+
+def _remember(size: int, at: int, rng: np.random.Generator) -> None:
+    state = rng.bit_generator.state
+    with _CHECKPOINT_LOCK:
+        if size not in _CHECKPOINTS and len(_CHECKPOINTS) >= _CHECKPOINT_SIZES:
+            _CHECKPOINTS.pop(next(iter(_CHECKPOINTS)))
+        known = _CHECKPOINTS.setdefault(size, {})
+        if at not in known and len(known) >= _CHECKPOINTS_PER_SIZE:
+            known.pop(next(iter(known)))  # the oldest
+        known[at] = state
+
+
+def _walk_to(start: int, size: int) -> np.random.Generator:
+    """The set's generator before instance ``start``: from the nearest state this process has passed at or
+    before ``start`` (or the seed), the instances between drawn and dropped."""
+    rng = rng_for(NAME, {"size": size})
+    with _CHECKPOINT_LOCK:
+        known = _CHECKPOINTS.get(size, {})
+        at = max((k for k in known if k <= start), default=0)
+        state = known.get(at)
+    if state is not None:
+        rng.bit_generator.state = state
+    if start > at:
+        _consume(rng, start - at, keep=False)
+        _remember(size, start, rng)
+    return rng
+
+
 def stream_states(starts, size: int = OPTIONS["size"]) -> list[dict]:
     """The generator's state before instance ``start`` of ``build(size)``, for each of ``starts``, from
-    one walk of the stream that only draws (about 1 us per instance; nothing is computed). A state goes
-    to ``build_slice(start, stop, size, state=...)`` (a small picklable dict that names its set, size and
-    start), so that a piece is built in time proportional to its length wherever it starts."""
+    one walk of the stream that only draws (about 0.15 us per instance with the kernel; nothing is
+    computed). A state goes to ``build_slice(start, stop, size, state=...)`` (a small picklable dict that
+    names its set, size and start), so that a piece is built in time proportional to its length wherever it
+    starts."""
     _check_size(size)
     starts = [int(s) for s in starts]
     bad = [s for s in starts if not 0 <= s <= size]
     if bad:
         raise ProblemError(f"set 'random': start {bad[0]!r} breaks the rule 0 <= start <= {size} (size)")
-    rng = rng_for(NAME, {"size": size})
-    states, at = {}, 0
+    states, rng, at = {}, None, 0
     for start in sorted(set(starts)):
-        _consume(rng, start - at, keep=False)
+        if rng is None:
+            rng = _walk_to(start, size)
+        else:
+            _consume(rng, start - at, keep=False)
         at = start
         states[start] = _state_token(size, start, rng)
     return [states[s] for s in starts]
 
 
 def _generator_at(start: int, size: int, state: dict | None) -> np.random.Generator:
-    rng = rng_for(NAME, {"size": size})
     if state is None:
-        _consume(rng, start, keep=False)
-        return rng
+        return _walk_to(start, size)
+    rng = rng_for(NAME, {"size": size})
     if not isinstance(state, dict) or set(state) != {"set", "size", "start", "bit_generator"}:
         raise ProblemError(f"set 'random': state {state!r:.80} breaks the rule: a state from stream_states")
     if (state["set"], state["size"], state["start"]) != (NAME, size, start):
@@ -232,14 +270,17 @@ def build(size: int) -> ProblemSet:
 
 def build_slice(start: int, stop: int, size: int, state: dict | None = None) -> ProblemSet:
     """Instances ``start`` to ``stop - 1`` of ``build(size)``, bit for bit. Without ``state`` the random
-    numbers of the instances before ``start`` are drawn (and dropped; about 1 us per instance); with the
-    ``state`` that ``stream_states`` returns for ``start`` the piece costs only its own instances. Every
-    product is the one the per-instance rule computes (the same BLAS calls, row by row, and the same
-    elementwise operations in the same order), so the instances are bit-identical to it."""
+    numbers of the instances before ``start`` are drawn and dropped (about 0.15 us per instance with the
+    kernel), from the nearest state this process has passed before; with the ``state`` that ``stream_states``
+    returns for ``start`` the piece costs only its own instances. Every product is the one the per-instance
+    rule computes (the same BLAS calls, row by row, and the same elementwise operations in the same order),
+    so the instances are bit-identical to it."""
     _check_size(size)
     rng = _generator_at(start, size, state)
     n = stop - start
     doubles, quaternion, axis, normals = _consume(rng, n, keep=True)
+    if n and state is None:  # a state from the caller is not kept: only states this process walked to
+        _remember(size, stop, rng)
     draws = _uniform_columns(doubles)
     mass, dims, offsets = draws["mass"][:, 0], draws["dims"], draws["offsets"]
     moving_rows = draws["moving"][:, 0] >= STATIC_FRACTION
