@@ -90,6 +90,14 @@ def test_the_set_is_the_per_instance_rule_bit_for_bit(size):
     assert isinstance(s.meta["fractions"], dict) == (size == 2000)  # measured on the default set only
 
 
+@pytest.mark.parametrize("kernel", [False, True])
+def test_the_set_is_the_per_instance_rule_with_either_way_of_drawing(kernel, monkeypatch):
+    monkeypatch.setattr(random_module, "KERNEL", kernel)
+    monkeypatch.setattr(random_module, "_CHECKPOINTS", {})
+    assert_same_columns(problems.get_set("random", size=311), per_instance_build(0, 311, 311))
+    assert_same_columns(problems.get_slice("random", 200, 250, size=311), per_instance_build(200, 250, 311))
+
+
 def test_a_piece_past_one_hundred_thousand_is_the_per_instance_rule():
     """Names of six digits and a piece in the middle of a large set; the walk to its start uses the kernel."""
     start, stop, size = 99_995, 100_003, 100_010

@@ -131,7 +131,12 @@ def _consume(rng: np.random.Generator, n: int, keep: bool, kernel: bool | None =
     axis, motion = np.empty(rows, dtype=np.int64), np.zeros((rows, 9))
     if kernel is None:
         kernel = KERNEL if KERNEL is not None else n >= KERNEL_FROM or (n > 0 and "numba" in sys.modules)
-    draw = _kernel() if kernel else _consume_numpy
+    draw = _consume_numpy
+    if kernel:
+        try:
+            draw = _kernel()
+        except ImportError:  # numba missing: numpy's calls make the same draws
+            pass
     if n:
         draw(rng, n, keep, STATIC_FRACTION, uniforms, quaternion, axis, motion)
     return uniforms, quaternion, axis, motion
