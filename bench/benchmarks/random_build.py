@@ -38,6 +38,11 @@ def _same(a, b) -> bool:
     return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
+def _forget() -> None:
+    """Drop the generator states the set's module remembers, so that a walk starts from the seed."""
+    random_set._CHECKPOINTS.clear()
+
+
 def _median_us(call, n: int, repeat: int) -> float:
     call()
     times = []
@@ -64,11 +69,12 @@ def main(argv=None) -> None:
         for kernel in (True, False):
             random_set.KERNEL = kernel
             build = _median_us(lambda: random_set.build(size), size, args.repeat)
-            walk = _median_us(lambda: random_set.stream_states([size], size=size), size, args.repeat)
+            walk = _median_us(lambda: _forget() or random_set.stream_states([size], size=size), size, args.repeat)
             (state,) = random_set.stream_states([start], size=size)
             with_state = _median_us(lambda: random_set.build_slice(start, size, size, state=state), args.piece,
                                     max(args.repeat, 21))  # a piece is quick: more repeats against the noise
-            without = _median_us(lambda: random_set.build_slice(start, size, size), args.piece, args.repeat)
+            without = _median_us(lambda: _forget() or random_set.build_slice(start, size, size), args.piece,
+                                 args.repeat)  # from the seed: no state, and no state this process passed
             way = "kernel" if kernel else "numpy"
             print(f"{size:>9} {way:>6} {build:7.2f} {walk:6.2f} {with_state:12.2f} {without:9.2f}")
         random_set.KERNEL = None
