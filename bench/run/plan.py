@@ -204,8 +204,8 @@ class Payload:
     indices: np.ndarray              # their indices in the whole set
     runs: list[np.ndarray]           # runs as positions into ``pset``
     reference: metrics.ReferenceArrays | None
-    # (set name, options, start, stop): the worker builds the instances and their reference (a PieceSet)
-    recipe: tuple | None = None
+    # the worker builds the instances (``problems.SliceRecipe.build``) and their reference (a PieceSet)
+    recipe: problems.SliceRecipe | None = None
 
 
 DIED = "worker process died"  # the start of the message of a row whose solve ended its worker process
@@ -361,7 +361,12 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
             continue
         ref = plan.references.get(name)
         ref_all = metrics.ReferenceArrays.of(ref) if ref is not None else None
-        for runs in chunk_runs(pset, config.chunk_size):
+        chunks = chunk_runs(pset, config.chunk_size)
+        recipes = {}
+        if isinstance(pset, PieceSet):  # every piece's recipe, its generator state from one walk of the stream
+            bounds = [(int(c[0][0]), int(c[-1][-1]) + 1) for c in chunks]
+            recipes = {r.start: r for r in problems.slice_recipes(name, bounds, **pset.options)}
+        for runs in chunks:
             idx = np.concatenate(runs)
             todo_by_method = []
             for pm in planned:
@@ -377,9 +382,8 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
                 position = {int(i): k for k, i in enumerate(idx)}
                 local_runs = [np.array([position[int(i)] for i in run]) for run in runs]
             bid = len(blobs)
-            if isinstance(pset, PieceSet):  # a recipe of a few bytes, not the instances
-                recipe = (name, pset.options, int(idx[0]), int(idx[-1]) + 1)
-                blobs[bid] = _blob(Payload(None, idx, local_runs, None, recipe))
+            if isinstance(pset, PieceSet):  # a recipe of a few hundred bytes, not the instances
+                blobs[bid] = _blob(Payload(None, idx, local_runs, None, recipes[int(idx[0])]))
             else:
                 blobs[bid] = Blob(functools.partial(_piece_blob, pset, idx, local_runs, ref_all))
             if isinstance(blobs[bid], Blob):
@@ -451,7 +455,7 @@ _BUILT = BoundedCache(4, 32 * 2**20, len)  # built payloads (pickled), at most 3
 def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
     """The payload with its instances, and the seconds spent building it here (``build``, ``reference``;
     empty where nothing was built): a recipe (``Payload.recipe``, ``Task.recipe``) is built once per worker
-    for every method of the piece: the instances with ``problems.get_slice`` (bit-identical to the same
+    for every method of the piece: the instances with ``SliceRecipe.build`` (bit-identical to the same
     instances of the whole set) and their reference with ``reference.compute_reference``."""
     if not task.recipe:
         return blob, {}
@@ -459,9 +463,8 @@ def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
     if key in _BUILT:
         return _BUILT[key], {}
     payload = pickle.loads(blob)
-    name, options, start, stop = payload.recipe
     t0 = time.perf_counter()
-    pset = _derived(problems.get_slice(name, start, stop, **options))
+    pset = _derived(payload.recipe.build())
     t1 = time.perf_counter()
     ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
     t2 = time.perf_counter()
