@@ -592,8 +592,8 @@ class ProblemSet(Sequence[LoadProblem]):
             view = views[k]
             if view is None:
                 view = views[k] = instance_view(columns, k)
-                if self.__dict__.get("_derived_rows"):
-                    view.__dict__.update({name: getattr(self, name)[i] for name in DERIVED})
+                if self.__dict__.get("_derived_rows"):  # the derived arrays the set has computed (share_derived)
+                    view.__dict__.update({name: self.__dict__[name][i] for name in DERIVED if name in self.__dict__})
             return view
         if self._columns is not None:
             if isinstance(index, slice):
@@ -617,15 +617,17 @@ class ProblemSet(Sequence[LoadProblem]):
             chosen = [self._problems[int(i)] for i in idx]
         return ProblemSet(self.name, chosen, self.options, self.meta)
 
-    def share_derived(self) -> "ProblemSet":
-        """From now on, the instances of a set kept as columns that are made (``s[i]``) take their derived
-        quantities ``L1, L2, L, Y, N`` (eqs. 4, 6, 7) as rows of the set's own, computed for the whole set
-        at once when the first such instance is made, instead of computing their own: the same numbers bit
-        for bit (the stacked functions of ``rigid_body`` do per row what they do for one instance), made
-        once per set instead of once per instance. Worth it where many instances are made (a piece of work
-        solved call by call). Returns the set."""
+    def share_derived(self, compute: bool = False) -> "ProblemSet":
+        """From now on, the instances of a set kept as columns that are made (``s[i]``) take those of their
+        derived quantities ``L1, L2, L, Y, N`` (eqs. 4, 6, 7) that the set has computed for all its instances
+        (``s.L``, ...; ``compute``: all five, now) as rows of the set's, instead of computing their own: the
+        same numbers bit for bit (the stacked functions of ``rigid_body`` do per row what they do for one
+        instance), made once per set instead of once per instance. Worth it where many instances are made
+        (a piece of work solved call by call). Returns the set."""
         if self._columns is not None:
             self._derived_rows = True
+            for name in DERIVED if compute else ():
+                getattr(self, name)
         return self
 
     def slice(self, start: int, stop: int) -> "ProblemSet":

@@ -89,7 +89,7 @@ def test_every_default_set_survives_pickle_save_and_load_bit_for_bit(name, tmp_p
 def test_instances_that_share_the_derived_quantities_of_their_set_have_their_own_bits(name, tmp_path):
     s = problems.get_set(name)
     loaded = ProblemSet.load(s.save(tmp_path / "s.npz"))
-    sharing = pickle.loads(pickle.dumps(loaded)).share_derived()
+    sharing = pickle.loads(pickle.dumps(loaded)).share_derived(compute=True)
     for i, (p, q) in enumerate(zip(s, sharing)):
         assert set(CACHED) <= set(vars(q))  # taken from the set, not computed by the instance
         for k in sorted(CACHED):
@@ -97,6 +97,9 @@ def test_instances_that_share_the_derived_quantities_of_their_set_have_their_own
             assert a.shape == b.shape and a.tobytes() == b.tobytes(), (i, k)
     fresh = pickle.loads(pickle.dumps(loaded))
     assert not set(CACHED) & set(vars(fresh[0]))  # without share_derived an instance computes its own
+    some = pickle.loads(pickle.dumps(loaded)).share_derived()
+    some.Y  # noqa: B018 - the set computes Y only: its instances take Y and compute the rest themselves
+    assert set(CACHED) & set(vars(some[len(s) - 1])) == {"Y"}
 
 
 def corrupt(columns: dict, k: int, field: str, value) -> tuple[dict, dict]:

@@ -150,6 +150,10 @@ def solve_runs(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray]
     streak = Streak(streak.kind, streak.count) if streak is not None else Streak()
     g = g or Guard(HEARTBEAT)
     n = len(pset)
+    if getattr(pset, "_derived_rows", False):  # many instances are made: their L, Y, ... from the set's at once
+        pset.share_derived(compute=True)
+        if isinstance(prints, _Prints):
+            prints.pset.share_derived(compute=True)
     rows = _Rows(n, report)
     wanted = np.zeros(n, dtype=bool)
     wanted[np.arange(n) if todo is None else np.asarray(todo, dtype=int)] = True
