@@ -82,15 +82,19 @@ def _worker_init() -> None:
 def warm(plugins: tuple[str, ...], specs: list[tuple[str, int, str]], sets: list[tuple[str, dict]] = ()) -> list[str]:
     """Build the method configurations ``specs`` ((spec, index, hash)) as the pieces will, and call each
     family's ``warm_up`` once, so that imports and compiled kernels are loaded before the first piece; for
-    each of ``sets`` ((name, options), sets whose pieces this worker builds) build one instance and its
-    reference (the solvers' imports). Returns what failed, one line each."""
+    each of ``sets`` ((name, options), sets whose pieces this worker builds) build ``WARM_INSTANCES``
+    instances and their reference (the solvers' imports and first calls). Returns what failed, one line each."""
     failed: list[str] = []
     for name, options in sets:
         try:
             from ldbench import problems
             from ldbench.bench.grade import reference
 
-            reference.compute_reference(problems.get_slice(name, 0, 1, **options))
+            # a few dozen instances, so that each of the reference's paths (the QP solvers, the KKT check, the
+            # phase one of an infeasible instance) has run once before the first piece
+            reference.warm_up()
+            size = min(WARM_INSTANCES, problems.set_size(name, **options))
+            reference.compute_reference(problems.get_slice(name, 0, size, **options))
         except Exception as exc:  # noqa: BLE001 - the pieces will meet it again and say so
             failed.append(f"set {name}: {type(exc).__name__}: {exc}")
     done: set[type] = set()
@@ -152,6 +156,7 @@ class _Worker:
     recent: deque = field(default_factory=lambda: deque(maxlen=AFFINITY))  # payloads it had last
 
 
+WARM_INSTANCES = 64  # instances of each set a worker builds, with their reference, while warming up
 AFFINITY = 4   # payloads a worker is taken to keep (``worker._GRADING``, ``plan._BUILT`` keep at least as many)
 LOOKAHEAD = 64  # queued pieces looked at when one is chosen for a worker
 
