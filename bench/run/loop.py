@@ -307,7 +307,7 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
                 specs = list(dict.fromkeys((m.spec, m.index, m.hash) for m in plan.methods))
                 built_by_workers = [(name, ps.options) for name, ps in plan.sets.items() if isinstance(ps, PieceSet)]
                 for line in ex.start(plan.plugins, specs, built_by_workers):
-                    say(f"ldbench: warm-up in a worker failed ({line}); its calls compile on first use")
+                    say(f"ldbench: warm-up in a worker failed ({line}); the pieces meet the same error in their rows")
                 durations["workers_s"] = time.perf_counter() - t0
             if solve_calls or inv_calls:
                 phase("accuracy")
