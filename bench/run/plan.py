@@ -337,8 +337,9 @@ class Blob:
 def _piece_blob(pset: problems.ProblemSet, idx: np.ndarray, runs: list[np.ndarray],
                 ref_all: metrics.ReferenceArrays | None) -> bytes:
     # the derived matrices are computed on a copy of the piece, so that the driver's set does not keep them
-    # (per instance, twice its own size) for the rest of the run
-    piece = _derived(pickle.loads(_blob(pset[idx])))
+    # (per instance, twice its own size) for the rest of the run; a set kept as columns travels without them
+    # (``_derived``), and its piece ``pset[idx]`` is a copy already
+    piece = pset[idx] if pset.columns is not None else _derived(pickle.loads(_blob(pset[idx])))
     return _blob(Payload(piece, idx, runs, None if ref_all is None else ref_all.take(idx)))
 
 
@@ -464,7 +465,7 @@ def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
         return _BUILT[key], {}
     payload = pickle.loads(blob)
     t0 = time.perf_counter()
-    pset = _derived(payload.recipe.build())
+    pset = payload.recipe.build()  # a set kept as columns: its copies share their derived arrays in the worker
     t1 = time.perf_counter()
     ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
     t2 = time.perf_counter()
