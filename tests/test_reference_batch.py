@@ -79,6 +79,40 @@ def test_batched_kkt_agrees_with_the_per_instance_check(random_set, ref):
     assert k["sure"][1::3].mean() > 0.9 and not k["sure"][::3].any()
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), count=st.integers(0, 6), both=st.booleans())
+def test_compiled_multipliers_are_the_least_squares_solution(seed, count, both):
+    """``_multipliers_one`` against numpy's least squares on the same columns: the stationarity residual,
+    the sign test and the complementarity residual; a row near both of its limits gives two opposite
+    columns, which have no unique multipliers."""
+    rng = np.random.default_rng(seed)
+    L, G = rng.standard_normal((1, 6, 12)), np.eye(12)[None] * rng.uniform(0.5, 2.0, (1, 12, 1))
+    grad = rng.standard_normal((1, 12))
+    chosen = rng.choice(12, count, replace=False)
+    up_side = rng.random(count) < 0.5
+    cand_up, cand_lo = np.zeros((1, 12), bool), np.zeros((1, 12), bool)
+    cand_up[0, chosen[up_side]], cand_lo[0, chosen[~up_side]] = True, True
+    if both and count:
+        cand_up[0, chosen[0]] = cand_lo[0, chosen[0]] = True
+    up_slack, lo_slack = rng.uniform(0, 1e-3, (1, 12)), rng.uniform(0, 1e-3, (1, 12))
+    fw = np.array([rng.uniform(0.5, 2.0)])
+    st_, cp, rank, positive = B._multipliers()(L, G, grad, cand_up, cand_lo, up_slack, lo_slack, fw)
+    rows_up, rows_lo = np.flatnonzero(cand_up[0]), np.flatnonzero(cand_lo[0])
+    cols = np.hstack([L[0].T, G[0, rows_up].T, -G[0, rows_lo].T])
+    y = np.linalg.lstsq(cols, -grad[0], rcond=None)[0]
+    assert rank[0] == (not (both and count))
+    if not rank[0]:
+        return  # no unique multipliers: kkt_batch does not certify the instance (its ``sure`` needs full rank)
+    residual = np.abs(grad[0] + cols @ y).max() / (np.abs(grad[0]) + np.abs(cols) @ np.abs(y)).max()
+    assert st_[0] == pytest.approx(residual, rel=1e-6, abs=1e-15)
+    mult = y[6:]
+    assert positive[0] == bool((mult > 0).all())
+    mu = np.zeros(12)
+    np.add.at(mu, np.concatenate([rows_up, rows_lo]), mult * np.concatenate([np.ones(len(rows_up)), -np.ones(len(rows_lo))]))
+    slack = np.where(mu > 0, up_slack[0], np.where(mu < 0, lo_slack[0], 0.0))
+    assert cp[0] == pytest.approx((np.abs(mu) * slack).max(initial=0.0) / fw[0], rel=1e-9, abs=1e-300)
+
+
 def test_the_reference_of_a_piece_is_the_piece_of_the_reference(random_set, ref):
     """A worker that builds its own piece and computes its share gets what the driver would have."""
     piece = problems.get_slice("random", 1500, 1800)

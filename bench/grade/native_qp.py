@@ -6,7 +6,8 @@ solve itself. Both extension modules export the C function their wrapper calls, 
 ``qpgen2_``; ``solve_daqp`` and ``solve_quadprog`` call those through ctypes on arrays of a whole batch made
 in advance, with exactly the arguments the wrappers pass (the same matrices in the same memory layout, the
 wrappers' default settings read from ``daqp.solve``'s own signature), so the answers are the wrappers' bit
-for bit.
+for bit. The loops over the instances run in compiled code (numba calls the entry points as first-class
+functions); the same calls in a Python loop are kept for the self-test at import, which must not wait for numba.
 
 The struct layouts below are those of the versions in ``VERIFIED``; on any other version, a missing symbol
 or a self-test that does not reproduce the wrappers' answers bit for bit on a few small QPs (``available``),
@@ -99,12 +100,12 @@ def _entry_points():
     return daqp_quadprog, qpgen2, settings
 
 
-def solve_daqp(H: np.ndarray, A: np.ndarray, upper: np.ndarray, lower: np.ndarray, sense: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+def solve_daqp(H: np.ndarray, A: np.ndarray, upper: np.ndarray, lower: np.ndarray, sense: np.ndarray,
+               compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """``daqp.solve(H[i], 0, A[i], upper[i], lower[i], sense, primal_tol=1e-12, iter_limit=10000)`` for
     every i: the answers (n, n_x) and the exit flags (n,). H (n, n_x, n_x), A (n, m_a, n_x), upper and
     lower (n, m) (the first m - m_a entries bounds on x) C-contiguous float arrays; sense (m,) intc, the same for every instance (the solver does not
-    change it)."""
+    change it). ``compiled``: loop over the instances in compiled code (``_loops``), else in Python."""
     entry = _entry_points()
     daqp_quadprog, settings = entry[0], entry[2]
     n, m_a, nx = A.shape
@@ -127,16 +128,20 @@ def solve_daqp(H: np.ndarray, A: np.ndarray, upper: np.ndarray, lower: np.ndarra
     result["x"] = _address(x) + np.arange(n, dtype=np.uint64) * x[0].nbytes if n else 0
     result["lam"] = _address(lam) + np.arange(n, dtype=np.uint64) * lam[0].nbytes if n else 0
     p0, r0, ps, rs, s = _address(problem), _address(result), _PROBLEM.itemsize, _RESULT.itemsize, ctypes.addressof(settings)
-    for i in range(n):
-        daqp_quadprog(r0 + i * rs, p0 + i * ps, s)
+    if compiled and n:
+        _loops()[0](daqp_quadprog, n, r0, rs, p0, ps, s)
+    else:
+        for i in range(n):
+            daqp_quadprog(r0 + i * rs, p0 + i * ps, s)
     return x, result["exitflag"].copy()
 
 
-def solve_quadprog(H: np.ndarray, Ct: np.ndarray, b: np.ndarray, meq: int) -> tuple[np.ndarray, np.ndarray]:
+def solve_quadprog(H: np.ndarray, Ct: np.ndarray, b: np.ndarray, meq: int, compiled: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """``quadprog.solve_qp(H[i], 0, Ct[i].T, b[i], meq)`` for every i: the answers (n, n_x) and the codes
     (n,) of ``qpgen2_`` (0 solved, 1 inconsistent constraints, 2 H not positive definite). H (n, n_x, n_x)
     symmetric, Ct (n, q, n_x) (row j: the coefficients of ``C^T x >= b``'s row j, as the wrapper's Fortran
-    copy of C lays them out), b (n, q); C-contiguous float arrays."""
+    copy of C lays them out), b (n, q); C-contiguous float arrays; ``compiled`` as in ``solve_daqp``."""
     qpgen2 = _entry_points()[1]
     n, q, nx = Ct.shape
     for a in (H, Ct, b):
@@ -154,10 +159,40 @@ def solve_quadprog(H: np.ndarray, Ct: np.ndarray, b: np.ndarray, meq: int) -> tu
     code = np.empty(n, dtype=np.intc)
     addr = [(_address(v), v[0].nbytes if n else 0) for v in (G, a, x, lagr, obj, Ct, b, iact, nact, iters, work)]
     (g0, gs), (a0, as_), (x0, xs), (l0, ls), (o0, os_), (c0, cs), (b0, bs), (i0, is_), (n0, ns), (t0, ts), (w0, ws) = addr
-    for i in range(n):
-        code[i] = qpgen2(g0 + i * gs, a0 + i * as_, nx, x0 + i * xs, l0 + i * ls, o0 + i * os_, c0 + i * cs,
-                         b0 + i * bs, q, meq, i0 + i * is_, n0 + i * ns, t0 + i * ts, w0 + i * ws, 0)
+    if compiled and n:
+        _loops()[1](qpgen2, n, nx, q, meq, np.array([g0, a0, x0, l0, o0, c0, b0, i0, n0, t0, w0], dtype=np.int64),
+                    np.array([gs, as_, xs, ls, os_, cs, bs, is_, ns, ts, ws], dtype=np.int64), code)
+    else:
+        for i in range(n):
+            code[i] = qpgen2(g0 + i * gs, a0 + i * as_, nx, x0 + i * xs, l0 + i * ls, o0 + i * os_, c0 + i * cs,
+                             b0 + i * bs, q, meq, i0 + i * is_, n0 + i * ns, t0 + i * ts, w0 + i * ws, 0)
     return x, code
+
+
+def _daqp_rows(fn, n, r0, rs, p0, ps, s):  # pragma: no cover - compiled
+    for i in range(n):
+        fn(r0 + i * rs, p0 + i * ps, s)
+
+
+def _qpgen2_rows(fn, n, nx, q, meq, start, step, code):  # pragma: no cover - compiled
+    for i in range(n):
+        a = start + i * step
+        code[i] = fn(a[0], a[1], nx, a[2], a[3], a[4], a[5], a[6], q, meq, a[7], a[8], a[9], a[10], 0)
+
+
+_LOOPS = None
+
+
+def _loops():
+    """``_daqp_rows`` and ``_qpgen2_rows`` compiled (once per machine, then loaded from numba's cache): the
+    loops over the instances call the C entry points from compiled code, which saves ctypes' argument
+    conversion (about 1 and 3.5 us per instance); the calls and their memory are those of the loops in Python."""
+    global _LOOPS
+    if _LOOPS is None:
+        from numba import njit
+
+        _LOOPS = (njit(cache=True, nogil=True)(_daqp_rows), njit(cache=True, nogil=True)(_qpgen2_rows))
+    return _LOOPS
 
 
 def _self_test() -> str:
@@ -185,8 +220,8 @@ def _self_test() -> str:
     sense[-6:] = 5
     Ct = np.ascontiguousarray([np.vstack([L, -G, G]) for _, L, _, G, _, _ in cases])
     b = np.ascontiguousarray([np.concatenate([Y, -u, lo_]) for _, _, Y, _, lo_, u in cases])
-    xa, flag = solve_daqp(H, A, up, lo, sense)
-    xb, code = solve_quadprog(H, Ct, b, 6)
+    xa, flag = solve_daqp(H, A, up, lo, sense, compiled=False)
+    xb, code = solve_quadprog(H, Ct, b, 6, compiled=False)
     for i in range(len(cases)):
         ref_x, _, ref_flag, _ = daqp.solve(H[i], np.zeros(n), A[i], up[i], lo[i], sense, primal_tol=1e-12,
                                            iter_limit=10000)
@@ -216,6 +251,15 @@ def reason() -> str:
 
 def available() -> bool:
     return reason() == ""
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled loops, so that the first batch does not pay for it."""
+    if available():
+        daqp_rows, qpgen2_rows = _loops()
+        daqp_quadprog, qpgen2, _ = _entry_points()
+        daqp_rows(daqp_quadprog, 0, 0, 0, 0, 0, 0)
+        qpgen2_rows(qpgen2, 0, 0, 0, 0, np.zeros(11, np.int64), np.zeros(11, np.int64), np.zeros(0, np.intc))
 
 
 reason()  # at import: the check costs about 20 ms, which must not fall into a method's timed call later

@@ -49,19 +49,21 @@ from .certificate import (  # noqa: F401 - the certificate's names are part of t
 )
 
 # Bump when anything that changes the stored numbers changes.
-CODE_VERSION = "5"
+CODE_VERSION = "6"
 VERDICTS = ("optimal", "infeasible", "flagged")
 PYRAMID_FACETS = DEFAULT_FACETS  # sides of the pyramid reference (the methods' default)
 
 def warm_up() -> None:
     """Import what the reference uses only on some instances (the per-instance KKT check's bounded least
-    squares, the solvers and the phase-one LP): in a fresh process the first of those instances would
-    otherwise pay half a second of imports."""
+    squares, the solvers and the phase-one LP) and load its compiled loops: in a fresh process the first of
+    those instances would otherwise pay half a second of imports."""
     import daqp  # noqa: F401
     import highspy  # noqa: F401
     import quadprog  # noqa: F401
     from scipy.linalg import null_space, qr  # noqa: F401
     from scipy.optimize import lsq_linear  # noqa: F401
+
+    reference_batch.warm_up()
 
 
 def weighted_min_norm(w: np.ndarray, L: np.ndarray, Y: np.ndarray) -> np.ndarray:

@@ -6,8 +6,9 @@ stacked (``stacked_rows``), DAQP and quadprog are called in one tight loop on ar
 (the same numbers in the same layout as the per-instance code, so their answers are bit for bit the same),
 and the KKT conditions of both answers are checked for the whole chunk at once (``kkt_batch``).
 
-``kkt_batch`` computes the residuals of ``certificate._kkt`` with the multipliers found by one batched QR
-least-squares solve instead of a bounded least-squares (BVLS) solve per instance. Where the columns of the
+``kkt_batch`` computes the residuals of ``certificate._kkt`` with the multipliers found by a least-squares
+solve (Householder QR, compiled: ``_multipliers_one``) instead of a bounded least-squares (BVLS) solve per
+instance. Where the columns of the
 stationarity system have full rank and every limit multiplier comes out > 0, that solution is the unique
 minimiser BVLS finds, so the residuals are the same up to rounding; an instance is taken as certified only
 there and when each residual is at most ``SURE`` times its tolerance. Every other instance (an answer
@@ -93,72 +94,140 @@ def kkt_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, fa:
 
 def _kkt_many(w, L, Y, rows: StackedRows, answers: list) -> list[dict[str, np.ndarray]]:
     parts = [_residuals(w, L, Y, rows, f) for f in answers]
-    n, m = rows.lower.shape
-    k = len(answers)
-    # Stationarity: -grad = L^T nu + sum over candidate rows of (+G_j or -G_j) mu_j, mu_j >= 0, for the k n
-    # (answer, instance) pairs at once; pair a n + i is instance i's answer a.
-    joint = {name: np.concatenate([p[name] for p in parts]) for name in
-             ("grad", "cand_up", "cand_lo", "up_slack", "lo_slack", "fw")}
-    count = joint["cand_up"].sum(axis=1) + joint["cand_lo"].sum(axis=1)
-    stationarity, comp = np.empty(k * n), np.empty(k * n)
-    full_rank, positive = np.empty(k * n, bool), np.empty(k * n, bool)
-    G = rows.G
-    # one least-squares solve per group of pairs with the same number c of candidate rows
-    for c in np.unique(count):
-        members = np.flatnonzero(count == c)
-        if 6 + c > 12:  # more columns than the 12 rows: the multipliers cannot be unique
-            stationarity[members], comp[members] = np.nan, np.nan
-            full_rank[members], positive[members] = False, False
-            continue
-        inst = members % n
-        # candidates in the order of _kkt: upper-limit rows in row order, then lower-limit rows in row order
-        order = np.argsort(np.where(np.concatenate([joint["cand_up"][members], joint["cand_lo"][members]], axis=1),
-                                    np.arange(2 * m), 2 * m), axis=1, kind="stable")[:, :c]
-        row, sign = order % m, np.where(order < m, 1.0, -1.0)
-        cols = np.empty((len(members), 12, 6 + c))
-        cols[:, :, :6] = L[inst].transpose(0, 2, 1)
-        cols[:, :, 6:] = (G[inst[:, None], row] * sign[:, :, None]).transpose(0, 2, 1)
-        g_m = joint["grad"][members]
-        q, rr = _qr_shared(cols, members, order, n)
-        diag = np.abs(np.diagonal(rr, axis1=1, axis2=2))
-        rank_ok = diag.min(axis=1) > _RANK_TOL * np.maximum(diag.max(axis=1), _TINY)
-        rr = np.where(rank_ok[:, None, None], rr, np.eye(6 + c))
-        y = np.linalg.solve(rr, np.einsum("nij,ni->nj", q, -g_m)[..., None])[..., 0]
-        mult = y[:, 6:]
-        terms = np.abs(g_m) + np.einsum("nij,nj->ni", np.abs(cols), np.abs(y))
-        stationarity[members] = (np.abs(g_m + np.einsum("nij,nj->ni", cols, y)).max(axis=1)
-                                 / np.maximum(terms.max(axis=1), _TINY))
-        mu = np.zeros((len(members), m))
-        np.add.at(mu, (np.arange(len(members))[:, None], row), mult * sign)
-        slack = np.where(mu > 0, joint["up_slack"][members], np.where(mu < 0, joint["lo_slack"][members], 0.0))
-        comp[members] = (np.abs(mu) * np.abs(slack)).max(axis=1, initial=0.0) / np.maximum(joint["fw"][members], _TINY)
-        full_rank[members], positive[members] = rank_ok, (mult > 0).all(axis=1)
+    n = rows.lower.shape[0]
     out = []
-    for a, p in enumerate(parts):
-        mine = slice(a * n, (a + 1) * n)
-        st, cp = stationarity[mine], comp[mine]
-        sure = (p["finite"] & full_rank[mine] & positive[mine] & (p["primal"] <= SURE * PRIMAL_TOL)
-                & (st <= SURE * STATIONARITY_TOL) & (cp <= SURE * COMPLEMENTARITY_TOL))
-        out.append({"primal": p["primal"], "stationarity": st, "complementarity": cp,
+    for p in parts:
+        # Stationarity: -grad = L^T nu + sum over candidate rows of (+G_j or -G_j) mu_j, mu_j >= 0
+        stationarity, comp, full_rank, positive = _multipliers()(
+            np.ascontiguousarray(L), rows.G, p["grad"], p["cand_up"], p["cand_lo"], p["up_slack"], p["lo_slack"],
+            p["fw"]) if n else (np.zeros(0), np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
+        sure = (p["finite"] & full_rank & positive & (p["primal"] <= SURE * PRIMAL_TOL)
+                & (stationarity <= SURE * STATIONARITY_TOL) & (comp <= SURE * COMPLEMENTARITY_TOL))
+        out.append({"primal": p["primal"], "stationarity": stationarity, "complementarity": comp,
                     "active_lower": p["lo_slack"] <= ACTIVE_TOL * p["unit_lo"],
                     "active_upper": p["up_slack"] <= ACTIVE_TOL * p["unit_up"], "sure": sure})
     return out
 
 
-def _qr_shared(cols: np.ndarray, members: np.ndarray, order: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.linalg.qr(cols)``, each matrix factored once: a pair whose instance's first answer is in the
-    same group with the same candidate rows in the same order has the same matrix, and takes its factors."""
-    first = np.searchsorted(members, members % n)  # where the same instance's first answer would be
-    first = np.minimum(first, len(members) - 1)
-    same = (members >= n) & (members[first] == members % n) & (order == order[first]).all(axis=1)
-    if not same.any():
-        return np.linalg.qr(cols)
-    fresh = np.flatnonzero(~same)
-    source = np.empty(len(cols), dtype=np.intp)  # the factored matrix each pair takes: its own or its first's
-    source[fresh] = np.arange(len(fresh))
-    source[same] = source[first[same]]
-    q, rr = np.linalg.qr(cols[fresh])
-    return q[source], rr[source]
+def _multipliers_one(L, G, grad, cand_up, cand_lo, up_slack, lo_slack, fw):  # pragma: no cover - compiled
+    """The least-squares multipliers of ``_kkt_many`` for n instances: per instance, the columns ``L^T``
+    and ``+G_j`` (row j near its upper limit) or ``-G_j`` (near its lower limit), in the order of
+    ``certificate._kkt`` (upper-limit rows, then lower-limit rows, each in row order), factored by
+    Householder QR; the relative stationarity residual, the complementarity residual, whether the columns
+    have full rank (every |R_kk| > _RANK_TOL max |R_kk|) and whether every limit multiplier is > 0."""
+    n, m = cand_up.shape
+    stationarity, comp = np.empty(n), np.empty(n)
+    full_rank, positive = np.zeros(n, np.bool_), np.zeros(n, np.bool_)
+    A = np.empty((12, 12))
+    row = np.empty(12, np.int64)
+    sign = np.empty(12)
+    for i in range(n):
+        c = 0
+        for side in range(2):
+            cand = cand_up if side == 0 else cand_lo
+            for j in range(m):
+                if cand[i, j]:
+                    if 6 + c < 12:
+                        row[c] = j
+                        sign[c] = 1.0 if side == 0 else -1.0
+                    c += 1
+        if 6 + c > 12:  # more columns than the 12 rows: the multipliers cannot be unique
+            stationarity[i], comp[i] = np.nan, np.nan
+            continue
+        k = 6 + c
+        for r in range(12):
+            for q in range(6):
+                A[r, q] = L[i, q, r]
+            for q in range(c):
+                A[r, 6 + q] = sign[q] * G[i, row[q], r]
+        cols = A[:, :k].copy()
+        b = np.empty(12)
+        for r in range(12):
+            b[r] = -grad[i, r]
+        # Householder QR of A (12, k), applied to b as it goes: A becomes R above its diagonal
+        diag_min, diag_max = np.inf, 0.0
+        for q in range(k):
+            norm = 0.0
+            for r in range(q, 12):
+                norm += A[r, q] * A[r, q]
+            norm = np.sqrt(norm)
+            alpha = -norm if A[q, q] >= 0 else norm
+            v0 = A[q, q] - alpha
+            vnorm2 = v0 * v0
+            for r in range(q + 1, 12):
+                vnorm2 += A[r, q] * A[r, q]
+            if vnorm2 > 0:
+                A[q, q] = v0
+                for t in range(q + 1, k):
+                    dot = 0.0
+                    for r in range(q, 12):
+                        dot += A[r, q] * A[r, t]
+                    scale = 2.0 * dot / vnorm2
+                    for r in range(q, 12):
+                        A[r, t] -= scale * A[r, q]
+                dot = 0.0
+                for r in range(q, 12):
+                    dot += A[r, q] * b[r]
+                scale = 2.0 * dot / vnorm2
+                for r in range(q, 12):
+                    b[r] -= scale * A[r, q]
+            A[q, q] = alpha
+            d = abs(alpha)
+            diag_min, diag_max = min(diag_min, d), max(diag_max, d)
+        rank_ok = diag_min > _RANK_TOL * max(diag_max, _TINY)
+        y = np.zeros(k)
+        if rank_ok:
+            for q in range(k - 1, -1, -1):
+                acc = b[q]
+                for t in range(q + 1, k):
+                    acc -= A[q, t] * y[t]
+                y[q] = acc / A[q, q]
+        else:  # R taken as the identity, as a solve that cannot be trusted: the residuals still come out
+            for q in range(k):
+                y[q] = b[q]
+        top, size = 0.0, 0.0
+        for r in range(12):
+            acc, terms = grad[i, r], abs(grad[i, r])
+            for q in range(k):
+                acc += cols[r, q] * y[q]
+                terms += abs(cols[r, q]) * abs(y[q])
+            top, size = max(top, abs(acc)), max(size, terms)
+        stationarity[i] = top / max(size, _TINY)
+        mu = np.zeros(m)
+        ok = True
+        for q in range(c):
+            mu[row[q]] += sign[q] * y[6 + q]
+            ok = ok and y[6 + q] > 0
+        worst = 0.0
+        for j in range(m):
+            if mu[j] > 0:
+                worst = max(worst, abs(mu[j]) * abs(up_slack[i, j]))
+            elif mu[j] < 0:
+                worst = max(worst, abs(mu[j]) * abs(lo_slack[i, j]))
+        comp[i] = worst / max(fw[i], _TINY)
+        full_rank[i], positive[i] = rank_ok, ok
+    return stationarity, comp, full_rank, positive
+
+
+_MULTIPLIERS = None
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled parts: the solvers' loops and ``_multipliers_one``."""
+    native_qp.warm_up()
+    empty = np.zeros((0, 12))
+    _multipliers()(np.zeros((0, 6, 12)), np.zeros((0, 12, 12)), empty, empty.astype(bool), empty.astype(bool),
+                   empty, empty, np.zeros(0))
+
+
+def _multipliers():
+    """``_multipliers_one`` compiled (once per machine, then loaded from numba's cache)."""
+    global _MULTIPLIERS
+    if _MULTIPLIERS is None:
+        from numba import njit
+
+        _MULTIPLIERS = njit(cache=True, nogil=True)(_multipliers_one)
+    return _MULTIPLIERS
 
 
 def _residuals(w, L, Y, rows: StackedRows, f: np.ndarray) -> dict[str, np.ndarray]:
