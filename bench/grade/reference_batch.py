@@ -85,9 +85,7 @@ def kkt_batch(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, f:
 
 def kkt_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows, fa: np.ndarray, fb: np.ndarray
              ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """``kkt_batch`` of two answers of the same instances, the same numbers: where both answers have the
-    same rows near a limit the least-squares system of their multipliers has the same matrix, whose QR
-    factors are computed once."""
+    """``kkt_batch`` of two answers of the same instances."""
     ka, kb = _kkt_many(w, L, Y, rows, [fa, fb])
     return ka, kb
 
