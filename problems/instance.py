@@ -458,6 +458,7 @@ def _contacts_at(cols: Mapping[str, np.ndarray], k: int) -> tuple[Contact, Conta
 
 _FIELD_NAMES = tuple(f.name for f in fields(LoadProblem))
 DERIVED = tuple(k for k, v in vars(LoadProblem).items() if isinstance(v, cached_property))  # L1, L2, L, Y, N
+_FEW_POSITIONS = 8  # share_derived computes the five for given positions alone when they are < 1/8 of the set
 _COLUMN_FLOATS = ("mass", "inertia", *_VECTOR_FIELDS, "lower", "upper", "weights", "sweep", "t")
 _COLUMN_SHAPES = {"mass": (), "inertia": (3, 3), **{k: (3,) for k in _VECTOR_FIELDS}, "lower": (12,),
                   "upper": (12,), "weights": (12,), "sweep": (), "t": ()}
@@ -593,7 +594,13 @@ class ProblemSet(Sequence[LoadProblem]):
             if view is None:
                 view = views[k] = instance_view(columns, k)
                 if self.__dict__.get("_derived_rows"):  # the derived arrays the set has computed (share_derived)
-                    view.__dict__.update({name: self.__dict__[name][i] for name in DERIVED if name in self.__dict__})
+                    state, at = self.__dict__, self.__dict__.get("_derived_at", {}).get(i)
+                    some = state.get("_derived_some", {}) if at is not None else {}  # for a few positions only
+                    for name in DERIVED:  # in one order, whichever array a field comes from
+                        if name in state:
+                            view.__dict__[name] = state[name][i]
+                        elif name in some:
+                            view.__dict__[name] = some[name][at]
             return view
         if self._columns is not None:
             if isinstance(index, slice):
@@ -617,17 +624,29 @@ class ProblemSet(Sequence[LoadProblem]):
             chosen = [self._problems[int(i)] for i in idx]
         return ProblemSet(self.name, chosen, self.options, self.meta)
 
-    def share_derived(self, compute: bool = False) -> "ProblemSet":
+    def share_derived(self, compute: bool = False, positions=None) -> "ProblemSet":
         """From now on, the instances of a set kept as columns that are made (``s[i]``) take those of their
         derived quantities ``L1, L2, L, Y, N`` (eqs. 4, 6, 7) that the set has computed for all its instances
         (``s.L``, ...; ``compute``: all five, now) as rows of the set's, instead of computing their own: the
         same numbers bit for bit (the stacked functions of ``rigid_body`` do per row what they do for one
         instance), made once per set instead of once per instance. Worth it where many instances are made
-        (a piece of work solved call by call). Returns the set."""
-        if self._columns is not None:
-            self._derived_rows = True
-            for name in DERIVED if compute else ():
-                getattr(self, name)
+        (a piece of work solved call by call). ``positions`` (with ``compute``): only these instances will
+        be made; where they are a small part of the set, the five are computed for them alone (stacked on
+        their rows), and the others compute their own. Returns the set."""
+        if self._columns is None:
+            return self
+        self._derived_rows = True
+        if not compute:
+            return self
+        missing = [name for name in DERIVED if name not in self.__dict__]
+        if positions is not None and missing and len(positions) * _FEW_POSITIONS < len(self):
+            positions = np.unique(np.asarray(positions, dtype=np.intp))
+            some = self[positions]
+            self.__dict__["_derived_some"] = {name: getattr(some, name) for name in missing}
+            self.__dict__["_derived_at"] = {int(i): k for k, i in enumerate(positions)}
+            return self
+        for name in missing:
+            getattr(self, name)
         return self
 
     def slice(self, start: int, stop: int) -> "ProblemSet":

@@ -100,6 +100,19 @@ def test_instances_that_share_the_derived_quantities_of_their_set_have_their_own
     some = pickle.loads(pickle.dumps(loaded)).share_derived()
     some.Y  # noqa: B018 - the set computes Y only: its instances take Y and compute the rest themselves
     assert set(CACHED) & set(vars(some[len(s) - 1])) == {"Y"}
+    if len(s) >= 16:  # two positions of many: the five are computed for those two alone, stacked on their rows
+        few = pickle.loads(pickle.dumps(loaded))
+        few.Y  # noqa: B018 - computed for the set already: taken from it, not computed again
+        few.share_derived(compute=True, positions=[len(s) - 1, 3])
+        assert set(vars(few)["_derived_some"]) == set(CACHED) - {"Y"}
+        for i in (3, len(s) - 1):
+            assert set(CACHED) <= set(vars(few[i]))
+            for k in sorted(CACHED):
+                assert getattr(s[i], k).tobytes() == vars(few[i])[k].tobytes(), (i, k)
+        assert set(CACHED) & set(vars(few[4])) == {"Y"}  # not one of the positions: computes the rest itself
+        other = pickle.loads(pickle.dumps(loaded)).share_derived(compute=True, positions=[3])
+        # the fields in one order, wherever each comes from: the harness compares fingerprints as lists
+        assert list(vars(other[3])) == list(vars(few[3]))
 
 
 def corrupt(columns: dict, k: int, field: str, value) -> tuple[dict, dict]:

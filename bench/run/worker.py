@@ -60,6 +60,7 @@ class _Prints(dict):
         super().__init__()
         self.pset = pset
         self._whole = None
+        self.runs_are_names = None  # ``_batchable``'s check of the piece's runs, once known
 
     def __missing__(self, k: int):
         value = self[k] = fingerprint(self.pset[int(k)])
@@ -150,13 +151,14 @@ def solve_runs(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray]
     streak = Streak(streak.kind, streak.count) if streak is not None else Streak()
     g = g or Guard(HEARTBEAT)
     n = len(pset)
-    if getattr(pset, "_derived_rows", False):  # many instances are made: their L, Y, ... from the set's at once
-        pset.share_derived(compute=True)
-        if isinstance(prints, _Prints):
-            prints.pset.share_derived(compute=True)
-    rows = _Rows(n, report)
     wanted = np.zeros(n, dtype=bool)
     wanted[np.arange(n) if todo is None else np.asarray(todo, dtype=int)] = True
+    if getattr(pset, "_derived_rows", False):  # many instances are made: their L, Y, ... from the set's at once
+        made = np.flatnonzero(wanted)
+        pset.share_derived(compute=True, positions=made)
+        if isinstance(prints, _Prints):
+            prints.pset.share_derived(compute=True, positions=made)
+    rows = _Rows(n, report)
     watch = Watch(pset, [i for i in np.flatnonzero(wanted) if int(i) not in forced], prints)
     altered: set[int] = set()
     current = [-1]
@@ -318,7 +320,7 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
     todo = np.asarray(task.todo)
     with memory_cap(limits.memory_mb):  # the method's calls only: grading below is the harness's business
         found = None
-        if task.batch and _batchable(method, task, payload.pset, payload.runs):
+        if task.batch and _batchable(method, task, graded, prints):
             found = solve_batched(method, payload.pset, payload.runs, limits, task.streak, g, prints)
             if found is None:
                 payload = pickle.loads(blob)  # per-call solves on a copy the batch call never had
@@ -337,20 +339,28 @@ def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guar
     return TaskResult(task.kind, frame, task.units, 0.0, streak=streak, parts=parts)
 
 
-def _batchable(method: Method, task: Task, pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
+def _batchable(method: Method, task: Task, graded, prints: _Prints) -> bool:
     """Whether a piece may go through ``solve_batch``: the method declares ``batch``, every row of the piece
     is to be solved (none forced or resumed, no streak of timeouts that could skip rows), and the batch's
     runs are the piece's: ``solve_batch`` resets at each change of name (``ProblemSet.trajectories``), the
     per-call path before each run, so a set that repeats a name outside a trajectory (``near-infeasible``,
     ``share``) would be warm-started across instances that per call are solved from a reset."""
-    n = len(pset)
+    n = len(graded.pset)
     if not ("batch" in getattr(method, "capabilities", ()) and not task.forced and len(task.todo) == n and n > 0
             and task.streak.count == 0):
         return False
+    if prints.runs_are_names is None:  # the same for every method of the piece: checked once, on the grading copy
+        prints.runs_are_names = _runs_are_names(graded.pset, graded.runs)
+    return prints.runs_are_names
+
+
+def _runs_are_names(pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
+    """Whether the runs start exactly where an instance's name changes and no name comes back later."""
     names = pset.names
     changes = np.flatnonzero(names[1:] != names[:-1]) + 1
-    starts = [int(run[0]) for run in runs]
-    return starts == [0, *changes.tolist()] and len(set(names.tolist())) == len(starts)
+    starts = np.fromiter((run[0] for run in runs), dtype=np.intp, count=len(runs))
+    return (len(starts) == len(changes) + 1 and starts[0] == 0 and np.array_equal(starts[1:], changes)
+            and len(set(names.tolist())) == len(starts))
 
 
 def _batch_contract(sol, n: int) -> bool:
