@@ -640,7 +640,7 @@ class ProblemSet(Sequence[LoadProblem]):
             return self
         missing = [name for name in DERIVED if name not in self.__dict__]
         if positions is not None and missing and len(positions) * _FEW_POSITIONS < len(self):
-            positions = np.unique(np.asarray(positions, dtype=np.intp))
+            positions = np.unique(np.arange(len(self))[np.asarray(positions, dtype=np.intp)])  # as s[i] takes them
             some = self[positions]
             self.__dict__["_derived_some"] = {name: getattr(some, name) for name in missing}
             self.__dict__["_derived_at"] = {int(i): k for k, i in enumerate(positions)}

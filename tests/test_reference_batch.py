@@ -113,6 +113,20 @@ def test_compiled_multipliers_are_the_least_squares_solution(seed, count, both):
     assert cp[0] == pytest.approx((np.abs(mu) * slack).max(initial=0.0) / fw[0], rel=1e-9, abs=1e-300)
 
 
+def test_an_overflowing_gradient_is_left_to_the_exact_check(random_set):
+    """Weights of 1e308 (finite, allowed) make the gradient ``W f`` overflow: the residuals are NaN, as in the
+    per-instance check, which flags the instances; the compiled check must not drop the NaN and certify them."""
+    huge = np.full(12, 1e308)
+    free = [random_set[i].replace(weights=huge, lower=np.full(12, -np.inf), upper=np.full(12, np.inf)) for i in range(3)]
+    limited = [random_set[i].replace(weights=huge) for i in range(3, 6)]
+    s = problems.ProblemSet("huge-weights", free + limited)
+    with np.errstate(all="ignore"):
+        ref, slow = R.compute_reference(s), per_instance(s)
+    assert [r["verdict"] for r in slow] == ["flagged"] * 6
+    np.testing.assert_array_equal(ref.verdict, [r["verdict"] for r in slow])
+    assert np.isnan(ref.stationarity).all()
+
+
 def test_the_reference_of_a_piece_is_the_piece_of_the_reference(random_set, ref):
     """A worker that builds its own piece and computes its share gets what the driver would have."""
     piece = problems.get_slice("random", 1500, 1800)
@@ -140,8 +154,9 @@ def test_more_rows_near_a_limit_than_free_directions_go_to_the_exact_check(rando
 # DAQP and quadprog called through their C entry points (native_qp) give the wrappers' answers bit for bit
 
 def test_the_direct_solver_calls_are_in_use_here():
-    """On the installed versions the self-test passes; otherwise the reference silently loses its speed."""
-    assert N.reason() == ""
+    """On the installed versions the self-test passes, with the loops in Python and compiled; otherwise the
+    reference silently loses its speed."""
+    assert N.reason() == "" and N.compiled_loops()
 
 
 def solve_pair_both_ways(monkeypatch, w, L, Y, rows):

@@ -103,7 +103,7 @@ def test_instances_that_share_the_derived_quantities_of_their_set_have_their_own
     if len(s) >= 16:  # two positions of many: the five are computed for those two alone, stacked on their rows
         few = pickle.loads(pickle.dumps(loaded))
         few.Y  # noqa: B018 - computed for the set already: taken from it, not computed again
-        few.share_derived(compute=True, positions=[len(s) - 1, 3])
+        few.share_derived(compute=True, positions=[-1, 3])  # -1: the last, as s[-1]
         assert set(vars(few)["_derived_some"]) == set(CACHED) - {"Y"}
         for i in (3, len(s) - 1):
             assert set(CACHED) <= set(vars(few[i]))

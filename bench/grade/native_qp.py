@@ -7,7 +7,9 @@ solve itself. Both extension modules export the C function their wrapper calls, 
 in advance, with exactly the arguments the wrappers pass (the same matrices in the same memory layout, the
 wrappers' default settings read from ``daqp.solve``'s own signature), so the answers are the wrappers' bit
 for bit. The loops over the instances run in compiled code (numba calls the entry points as first-class
-functions); the same calls in a Python loop are kept for the self-test at import, which must not wait for numba.
+functions) once the same self-test passes with them (``compiled_loops``, on first use); the self-test at import
+runs the same calls in a Python loop, which do not wait for numba, and those serve wherever the compiled ones
+cannot be trusted.
 
 The struct layouts below are those of the versions in ``VERIFIED``; on any other version, a missing symbol
 or a self-test that does not reproduce the wrappers' answers bit for bit on a few small QPs (``available``),
@@ -101,11 +103,12 @@ def _entry_points():
 
 
 def solve_daqp(H: np.ndarray, A: np.ndarray, upper: np.ndarray, lower: np.ndarray, sense: np.ndarray,
-               compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
+               compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``daqp.solve(H[i], 0, A[i], upper[i], lower[i], sense, primal_tol=1e-12, iter_limit=10000)`` for
     every i: the answers (n, n_x) and the exit flags (n,). H (n, n_x, n_x), A (n, m_a, n_x), upper and
     lower (n, m) (the first m - m_a entries bounds on x) C-contiguous float arrays; sense (m,) intc, the same for every instance (the solver does not
-    change it). ``compiled``: loop over the instances in compiled code (``_loops``), else in Python."""
+    change it). ``compiled``: loop over the instances in compiled code (``_loops``) or in Python; None: compiled
+    where ``compiled_loops`` says they may be."""
     entry = _entry_points()
     daqp_quadprog, settings = entry[0], entry[2]
     n, m_a, nx = A.shape
@@ -128,7 +131,7 @@ def solve_daqp(H: np.ndarray, A: np.ndarray, upper: np.ndarray, lower: np.ndarra
     result["x"] = _address(x) + np.arange(n, dtype=np.uint64) * x[0].nbytes if n else 0
     result["lam"] = _address(lam) + np.arange(n, dtype=np.uint64) * lam[0].nbytes if n else 0
     p0, r0, ps, rs, s = _address(problem), _address(result), _PROBLEM.itemsize, _RESULT.itemsize, ctypes.addressof(settings)
-    if compiled and n:
+    if n and (compiled_loops() if compiled is None else compiled):
         _loops()[0](daqp_quadprog, n, r0, rs, p0, ps, s)
     else:
         for i in range(n):
@@ -136,7 +139,7 @@ def solve_daqp(H: np.ndarray, A: np.ndarray, upper: np.ndarray, lower: np.ndarra
     return x, result["exitflag"].copy()
 
 
-def solve_quadprog(H: np.ndarray, Ct: np.ndarray, b: np.ndarray, meq: int, compiled: bool = True
+def solve_quadprog(H: np.ndarray, Ct: np.ndarray, b: np.ndarray, meq: int, compiled: bool | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
     """``quadprog.solve_qp(H[i], 0, Ct[i].T, b[i], meq)`` for every i: the answers (n, n_x) and the codes
     (n,) of ``qpgen2_`` (0 solved, 1 inconsistent constraints, 2 H not positive definite). H (n, n_x, n_x)
@@ -159,7 +162,7 @@ def solve_quadprog(H: np.ndarray, Ct: np.ndarray, b: np.ndarray, meq: int, compi
     code = np.empty(n, dtype=np.intc)
     addr = [(_address(v), v[0].nbytes if n else 0) for v in (G, a, x, lagr, obj, Ct, b, iact, nact, iters, work)]
     (g0, gs), (a0, as_), (x0, xs), (l0, ls), (o0, os_), (c0, cs), (b0, bs), (i0, is_), (n0, ns), (t0, ts), (w0, ws) = addr
-    if compiled and n:
+    if n and (compiled_loops() if compiled is None else compiled):
         _loops()[1](qpgen2, n, nx, q, meq, np.array([g0, a0, x0, l0, o0, c0, b0, i0, n0, t0, w0], dtype=np.int64),
                     np.array([gs, as_, xs, ls, os_, cs, bs, is_, ns, ts, ws], dtype=np.int64), code)
     else:
@@ -195,9 +198,9 @@ def _loops():
     return _LOOPS
 
 
-def _self_test() -> str:
-    """'' when the direct calls give the wrappers' answers bit for bit on a few small QPs (one of them
-    infeasible, one with an active joint-like row), else what differs."""
+def _self_test(compiled: bool = False) -> str:
+    """'' when the direct calls (in a Python loop, or ``compiled``) give the wrappers' answers bit for bit on a
+    few small QPs (one of them infeasible, one with an active joint-like row), else what differs."""
     import daqp
     import quadprog
 
@@ -220,8 +223,8 @@ def _self_test() -> str:
     sense[-6:] = 5
     Ct = np.ascontiguousarray([np.vstack([L, -G, G]) for _, L, _, G, _, _ in cases])
     b = np.ascontiguousarray([np.concatenate([Y, -u, lo_]) for _, _, Y, _, lo_, u in cases])
-    xa, flag = solve_daqp(H, A, up, lo, sense, compiled=False)
-    xb, code = solve_quadprog(H, Ct, b, 6, compiled=False)
+    xa, flag = solve_daqp(H, A, up, lo, sense, compiled=compiled)
+    xb, code = solve_quadprog(H, Ct, b, 6, compiled=compiled)
     for i in range(len(cases)):
         ref_x, _, ref_flag, _ = daqp.solve(H[i], np.zeros(n), A[i], up[i], lo[i], sense, primal_tol=1e-12,
                                            iter_limit=10000)
@@ -253,13 +256,24 @@ def available() -> bool:
     return reason() == ""
 
 
+@lru_cache(maxsize=1)
+def compiled_loops() -> bool:
+    """Whether the loops over the instances run compiled: numba loads (or compiles) them, and they give the
+    self-test's answers bit for bit; else the loops in Python are used, with a warning saying why."""
+    try:
+        why = _self_test(compiled=True)
+    except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot type the calls: the Python loops serve
+        why = f"{type(exc).__name__}: {exc}"
+    if why:
+        warnings.warn(f"the reference loops over DAQP and quadprog in Python (slower, the same answers): {why}",
+                      stacklevel=2)
+    return not why
+
+
 def warm_up() -> None:
-    """Load (or compile) the compiled loops, so that the first batch does not pay for it."""
+    """Load (or compile) and check the compiled loops, so that the first batch does not pay for it."""
     if available():
-        daqp_rows, qpgen2_rows = _loops()
-        daqp_quadprog, qpgen2, _ = _entry_points()
-        daqp_rows(daqp_quadprog, 0, 0, 0, 0, 0, 0)
-        qpgen2_rows(qpgen2, 0, 0, 0, 0, np.zeros(11, np.int64), np.zeros(11, np.int64), np.zeros(0, np.intc))
+        compiled_loops()
 
 
 reason()  # at import: the check costs about 20 ms, which must not fall into a method's timed call later

@@ -143,7 +143,7 @@ def _multipliers_one(L, G, grad, cand_up, cand_lo, up_slack, lo_slack, fw):  # p
         for r in range(12):
             b[r] = -grad[i, r]
         # Householder QR of A (12, k), applied to b as it goes: A becomes R above its diagonal
-        diag_min, diag_max = np.inf, 0.0
+        diag_min, diag_max, diag_nan = np.inf, 0.0, False
         for q in range(k):
             norm = 0.0
             for r in range(q, 12):
@@ -171,8 +171,8 @@ def _multipliers_one(L, G, grad, cand_up, cand_lo, up_slack, lo_slack, fw):  # p
                     b[r] -= scale * A[r, q]
             A[q, q] = alpha
             d = abs(alpha)
-            diag_min, diag_max = min(diag_min, d), max(diag_max, d)
-        rank_ok = diag_min > _RANK_TOL * max(diag_max, _TINY)
+            diag_min, diag_max, diag_nan = min(diag_min, d), max(diag_max, d), diag_nan or d != d
+        rank_ok = not diag_nan and diag_min > _RANK_TOL * max(diag_max, _TINY)
         y = np.zeros(k)
         if rank_ok:
             for q in range(k - 1, -1, -1):
@@ -183,26 +183,26 @@ def _multipliers_one(L, G, grad, cand_up, cand_lo, up_slack, lo_slack, fw):  # p
         else:  # R taken as the identity, as a solve that cannot be trusted: the residuals still come out
             for q in range(k):
                 y[q] = b[q]
-        top, size = 0.0, 0.0
+        # NaN propagates as in numpy's max (the scalar max and min here would drop it)
+        top, size, nan = 0.0, 0.0, False
         for r in range(12):
             acc, terms = grad[i, r], abs(grad[i, r])
             for q in range(k):
                 acc += cols[r, q] * y[q]
                 terms += abs(cols[r, q]) * abs(y[q])
-            top, size = max(top, abs(acc)), max(size, terms)
-        stationarity[i] = top / max(size, _TINY)
+            top, size, nan = max(top, abs(acc)), max(size, terms), nan or acc != acc or terms != terms
+        stationarity[i] = np.nan if nan else top / max(size, _TINY)
         mu = np.zeros(m)
         ok = True
         for q in range(c):
             mu[row[q]] += sign[q] * y[6 + q]
             ok = ok and y[6 + q] > 0
-        worst = 0.0
+        worst, nan = 0.0, fw[i] != fw[i]
         for j in range(m):
-            if mu[j] > 0:
-                worst = max(worst, abs(mu[j]) * abs(up_slack[i, j]))
-            elif mu[j] < 0:
-                worst = max(worst, abs(mu[j]) * abs(lo_slack[i, j]))
-        comp[i] = worst / max(fw[i], _TINY)
+            slack = abs(up_slack[i, j]) if mu[j] > 0 else (abs(lo_slack[i, j]) if mu[j] < 0 else 0.0)
+            v = abs(mu[j]) * slack
+            worst, nan = max(worst, v), nan or v != v
+        comp[i] = np.nan if nan else worst / max(fw[i], _TINY)
         full_rank[i], positive[i] = rank_ok, ok
     return stationarity, comp, full_rank, positive
 
