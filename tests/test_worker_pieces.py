@@ -98,3 +98,47 @@ def test_a_set_kept_as_columns_is_cut_into_index_arrays_whose_rows_are_its_runs(
     chunks = plan.chunk_runs(rnd, 4)
     assert [c.shape for c in chunks] == [(4, 1), (4, 1), (2, 1)]
     assert np.concatenate([np.concatenate(c) for c in chunks]).tolist() == list(range(10))
+
+
+class _Done:
+    """A run directory whose solutions hold the rows ``rows`` (set, instance, method_key, method_hash)."""
+
+    def __init__(self, rows):
+        self.rows = set(rows)
+
+    def done_keys(self, kind):
+        return self.rows if kind == "solutions" else set()
+
+
+def test_pieces_built_from_recipes_carry_ranges_and_resume_from_the_rows_left(tmp_path, sliceable):
+    """The driver holds no array per instance for a set the workers build: a piece is an index range, each
+    method's positions still to do a range, the payload a recipe; resumed, a method solves only the rows it
+    lacks, and they are the rows of the uninterrupted run."""
+    from ldbench.bench.run import worker
+
+    config = replace(_config(["random[size=50]"]), chunk_size=16)
+    p = plan.make_plan(config, with_reference=False, worker_pieces=True)
+    assert isinstance(p.sets["random"], plan.PieceSet)
+    pinv = next(pm for pm in p.methods_of("random") if pm.key == "pinv")
+    done = _Done(("random", i, pinv.key, pinv.hash) for i in [*range(10), 20])
+    calls, _, _, blobs = plan.pending_work(p, done, "token")
+    tasks = [t for t, _ in calls]
+    assert {type(t.instances) for t in tasks} == {range}
+    assert all(len(blobs[t.payload]) < 2000 for t in tasks)  # a recipe, not 16 instances
+    others = [t for t in tasks if t.key != "pinv"]
+    assert all(t.todo == range(len(t.instances)) for t in others)
+    mine = [t for t in tasks if t.key == "pinv"]
+    assert [np.asarray(t.instances)[np.asarray(t.todo)].tolist() for t in mine[:2]] == [
+        list(range(10, 16)), [*range(16, 20), *range(21, 32)]]
+    full = loop.run(config, tmp_path / "full", executor="serial", progress=False, note=lambda t: None)
+    rows = full.results.solutions.set_index(["method_key", "instance"]).sort_index()
+    limits = loop._limits(config)
+    for t in mine:
+        frame = worker.run_task(t, blobs[t.payload], (), limits).frame
+        got = frame.to_pandas() if hasattr(frame, "to_pandas") else frame
+        want = np.asarray(t.instances)[np.asarray(t.todo)]
+        assert got["instance"].tolist() == want.tolist()
+        expected = rows.loc[[("pinv", int(i)) for i in want]]
+        np.testing.assert_array_equal(got[[f"f{k}" for k in range(12)]].to_numpy(),
+                                      expected[[f"f{k}" for k in range(12)]].to_numpy())
+        np.testing.assert_array_equal(got["ref_gap"].to_numpy(), expected["ref_gap"].to_numpy())

@@ -170,6 +170,11 @@ def _same_configuration(a: Method, b: Method) -> bool:
     return all(_same(a.params[k], b.params[k]) for k in a.params)
 
 
+def piece_bounds(n: int, chunk_size: int) -> list[tuple[int, int]]:
+    """``(start, stop)`` of consecutive pieces of up to ``chunk_size`` of n instances."""
+    return [(a, min(a + chunk_size, n)) for a in range(0, n, chunk_size)]
+
+
 def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarray]]:
     """The set cut into chunks of runs (index arrays solved in order with ``reset`` before each run):
     every instance its own run, or for a trajectory set every trajectory; a chunk holds whole runs, up to
@@ -177,7 +182,7 @@ def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarr
     run, a chunk is one (k, 1) index array, whose rows are its runs (no Python object per instance)."""
     if isinstance(pset, PieceSet) or (pset.columns is not None and not pset.is_trajectory):
         # every instance its own run: one (k, 1) array per chunk, whose rows are the runs
-        return [np.arange(a, min(a + chunk_size, len(pset))).reshape(-1, 1) for a in range(0, len(pset), chunk_size)]
+        return [np.arange(a, b).reshape(-1, 1) for a, b in piece_bounds(len(pset), chunk_size)]
     if pset.is_trajectory:
         runs = [idx for _, idx in pset.trajectories()]
     else:
@@ -201,8 +206,8 @@ class Payload:
     """What a worker needs for one chunk of a set, pickled once and shared by every method of the set."""
 
     pset: problems.ProblemSet | None  # the chunk's instances (positions 0..k-1)
-    indices: np.ndarray              # their indices in the whole set
-    runs: list[np.ndarray]           # runs as positions into ``pset``
+    indices: np.ndarray | None       # their indices in the whole set (None with a recipe: its range)
+    runs: list[np.ndarray] | None    # runs as positions into ``pset`` (None with a recipe: one per instance)
     reference: metrics.ReferenceArrays | None
     # the worker builds the instances (``problems.SliceRecipe.build``) and their reference (a PieceSet)
     recipe: problems.SliceRecipe | None = None
@@ -264,14 +269,15 @@ class Task:
     hash: str
     payload: int         # id of the payload blob
     token: str           # identifies the run, so a worker keeps a grading copy of a payload once per run
-    todo: np.ndarray     # positions of the payload still to do (solve), or all (invariance, timing)
+    todo: np.ndarray | range  # positions of the payload still to do (solve), or all (invariance, timing)
     units: int
     # position -> (status, message, f or None, eps or None, iterations): rows not to solve (see solve_runs)
     forced: dict[int, tuple] = field(default_factory=dict)
     streak: Streak = field(default_factory=Streak)  # timeouts / deaths in a row before this piece
     timing: TimingSpec | None = None
     retries: int = 0     # times the piece was given to a fresh worker after its worker died outside a call
-    instances: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # payload positions -> set indices
+    # payload positions -> set indices (a range for a piece built from a recipe)
+    instances: np.ndarray | range = field(default_factory=lambda: np.zeros(0, dtype=int))
     batch: bool = True   # a method with the capability "batch" may solve the piece with solve_batch
     recipe: bool = False  # the payload is a recipe: the worker builds the instances and their reference
 
@@ -362,30 +368,35 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
             continue
         ref = plan.references.get(name)
         ref_all = metrics.ReferenceArrays.of(ref) if ref is not None else None
-        chunks = chunk_runs(pset, config.chunk_size)
         recipes = {}
-        if isinstance(pset, PieceSet):  # every piece's recipe, its generator state from one walk of the stream
-            bounds = [(int(c[0][0]), int(c[-1][-1]) + 1) for c in chunks]
+        if isinstance(pset, PieceSet):
+            # Pieces as index ranges, each with its recipe (its generator state from one walk of the stream):
+            # the driver holds nothing per instance, however large the set (``Task.instances`` and ``todo``
+            # are ``range``s; the worker makes the payload's index arrays from the recipe).
+            bounds = piece_bounds(len(pset), config.chunk_size)
             recipes = {r.start: r for r in problems.slice_recipes(name, bounds, **pset.options)}
+            chunks = [range(a, b) for a, b in bounds]
+        else:
+            chunks = chunk_runs(pset, config.chunk_size)
         for runs in chunks:
-            idx = np.concatenate(runs)
+            idx = runs if isinstance(runs, range) else np.concatenate(runs)
             todo_by_method = []
             for pm in planned:
                 done = done_rows.get((name, pm.key, pm.hash))
-                todo = np.arange(len(idx)) if done is None else np.flatnonzero(~np.isin(idx, done))
+                todo = range(len(idx)) if done is None else np.flatnonzero(~np.isin(np.asarray(idx), done))
                 if len(todo):
-                    todo_by_method.append((pm, todo))
+                    todo_by_method.append((pm, todo if isinstance(idx, range) else np.asarray(todo)))
             if not todo_by_method:
                 continue
-            if isinstance(runs, np.ndarray):  # one instance per run, in order
-                local_runs = np.arange(len(idx)).reshape(-1, 1)
-            else:
-                position = {int(i): k for k, i in enumerate(idx)}
-                local_runs = [np.array([position[int(i)] for i in run]) for run in runs]
             bid = len(blobs)
             if isinstance(pset, PieceSet):  # a recipe of a few hundred bytes, not the instances
-                blobs[bid] = _blob(Payload(None, idx, local_runs, None, recipes[int(idx[0])]))
+                blobs[bid] = _blob(Payload(None, None, None, None, recipes[idx.start]))
             else:
+                if isinstance(runs, np.ndarray):  # one instance per run, in order
+                    local_runs = np.arange(len(idx)).reshape(-1, 1)
+                else:
+                    position = {int(i): k for k, i in enumerate(idx)}
+                    local_runs = [np.array([position[int(i)] for i in run]) for run in runs]
                 blobs[bid] = Blob(functools.partial(_piece_blob, pset, idx, local_runs, ref_all))
             if isinstance(blobs[bid], Blob):
                 blobs[bid].users = len(todo_by_method)
@@ -469,6 +480,8 @@ def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
     t1 = time.perf_counter()
     ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
     t2 = time.perf_counter()
-    built = pickle.dumps(Payload(pset, payload.indices, payload.runs, ref), protocol=pickle.HIGHEST_PROTOCOL)
+    recipe = payload.recipe  # a piece of consecutive instances, each its own run
+    built = pickle.dumps(Payload(pset, np.arange(recipe.start, recipe.stop), np.arange(len(recipe)).reshape(-1, 1), ref),
+                         protocol=pickle.HIGHEST_PROTOCOL)
     _BUILT[key] = built
     return built, {"build": t1 - t0, "reference": t2 - t1}
