@@ -68,3 +68,19 @@ def test_readme_plugin_example_passes_the_contract_suite(tmp_path):
     checked = subprocess.run([sys.executable, "-m", "ldbench.bench.cli", "check-method", "half_each.py"],
                              cwd=tmp_path, capture_output=True, text=True)
     assert checked.returncode == 0, checked.stdout + checked.stderr
+
+
+def test_the_readme_configuration_of_a_large_sweep_loads_and_is_within_its_limits(tmp_path):
+    """The README's ``big.toml`` is a valid configuration whose set passes its own raised instance limit
+    (the default limit refuses it)."""
+    from ldbench.bench.run import config
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = next(m.group(1) for m in re.finditer(r"^```toml\n(.*?)^```", text, re.M | re.S) if "[limits]" in m.group(1))
+    (tmp_path / "big.toml").write_text(block, encoding="utf-8")
+    cfg = config.load_config(tmp_path / "big.toml")
+    assert [s.name for s in cfg.sets] == ["random"] and cfg.limits.instances == 10_000_000
+    assert not cfg.timing.enabled and not cfg.invariance.enabled
+    default = config.load_config("default")
+    with pytest.raises(config.ConfigError, match="limits.instances"):
+        config._check_size(cfg.sets[0], default.limits, "sets")
