@@ -65,3 +65,26 @@ def test_streamed_combine_reads_a_final_file_with_new_chunks(tmp_path):
     got = pq.read_table(tmp_path / results.SOLUTIONS_FILE).to_pandas()
     pd.testing.assert_frame_equal(got, want)
     assert got.f0.tolist() == [1.0, 8.0, 7.0]
+
+
+def test_chunks_of_consecutive_instances_are_planned_as_ranges_and_combine_the_same(tmp_path):
+    """The usual chunk (one configuration, consecutive instances) is planned without an array per row; the
+    rows come out as the in-memory combine gives them, also where two such chunks overlap (last wins)."""
+    rd = results.RunDirectory(tmp_path)
+    rd.create()
+    rd.write_chunk("solutions", _frame("a", "m1", "h", [3, 4], 1.0))
+    rd.write_chunk("solutions", _frame("a", "m1", "h", [0, 1, 2], 2.0))
+    rd.write_chunk("solutions", _frame("b", "m2", "h", [0, 1, 2], 3.0))
+    rd.write_chunk("solutions", _frame("b", "m2", "h", [1, 2, 3], 4.0))     # resumed: overlaps the one before
+    groups = combine._groups(rd, rd.paths("solutions"))
+    assert all(isinstance(p.instances, range) and isinstance(p.rows, range) for g in groups.values() for p in g.pieces)
+    assert [list(k) for k in combine._kept(groups[("a", "m1", "h")])] == [[0, 1], [0, 1, 2]]
+    assert [list(k) for k in combine._kept(groups[("b", "m2", "h")])] == [[0], [0, 1, 2]]
+    current, order = {("a", "m1"): "h", ("b", "m2"): "h"}, [("a", "m1"), ("b", "m2")]
+    want = rd.combine_table("solutions", current, order).to_pandas()
+    assert combine.write_solutions(rd, current, order, pd.DataFrame()) == len(want) == 9
+    got = pq.read_table(tmp_path / results.SOLUTIONS_FILE).to_pandas()
+    timing = list(results.TIMING_METRICS)  # no timing rows: NaN in the combined file
+    pd.testing.assert_frame_equal(got.drop(columns=timing), want.drop(columns=timing))
+    assert got[timing].isna().all().all()
+    assert got.loc[got.set == "b", "f0"].tolist() == [3.0, 4.0, 5.0, 6.0]  # row 0 of the first, then the second

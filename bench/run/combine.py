@@ -4,7 +4,8 @@ is bounded by the largest chunk (plus a write buffer of ``BUFFER_ROWS`` rows), n
 
 The rules are those of ``RunDirectory.combine_table``: rows of a (set, method_key) whose hash is not the
 current one are dropped, of rows with the same key the last written wins, and rows are ordered by the run's
-plan, then by instance. Only the key columns of every chunk are read to plan the combine; where a method's
+plan, then by instance. Only the key columns of every chunk are read to plan the combine (a chunk of one
+configuration's consecutive instances, the usual chunk, is kept as two ranges); where a method's
 chunks overlap in instances (a resumed run wrote some rows twice), that configuration's rows are gathered
 and sorted in memory, which is still bounded by one configuration.
 """
@@ -29,9 +30,19 @@ KEY = ("set", "method_key", "method_hash")
 
 @dataclass
 class _Piece:
-    source: int           # index into the list of sources
-    rows: np.ndarray      # row positions of this group in the source
-    instances: np.ndarray
+    """The rows of one group in one source: a ``range`` where they are all of the source's rows, of
+    consecutive instances (a chunk of one piece of work), so that planning holds nothing per row there."""
+
+    source: int                   # index into the list of sources
+    rows: np.ndarray | range      # row positions of this group in the source
+    instances: np.ndarray | range
+
+    def span(self, k) -> tuple[int, int]:
+        """The least and the greatest instance of the rows at positions ``k``."""
+        if isinstance(self.instances, range) and isinstance(k, range) and k == range(len(self.instances)):
+            return self.instances.start, self.instances.stop - 1
+        chosen = np.asarray(self.instances)[np.asarray(k)]
+        return int(chosen.min()), int(chosen.max())
 
 
 @dataclass
@@ -57,6 +68,13 @@ def _groups(rd: results.RunDirectory, sources: list[Path]) -> dict[tuple, _Group
         sizes = [len(u) for u in uniques]
         combined = (codes[0] * sizes[1] + codes[1]) * sizes[2] + codes[2]
         instances = table.column("instance").to_numpy()
+        if sizes == [1, 1, 1] and len(instances) and np.array_equal(
+                instances, np.arange(instances[0], instances[0] + len(instances))):
+            key = (uniques[0][0], uniques[1][0], uniques[2][0])
+            first = int(instances[0])
+            groups.setdefault(key, _Group(key)).pieces.append(
+                _Piece(s, range(len(instances)), range(first, first + len(instances))))
+            continue
         order = np.argsort(combined, kind="stable")
         values, starts = np.unique(combined[order], return_index=True)
         ends = np.append(starts[1:], len(order))
@@ -70,9 +88,13 @@ def _groups(rd: results.RunDirectory, sources: list[Path]) -> dict[tuple, _Group
     return groups
 
 
-def _kept(group: _Group) -> list[np.ndarray]:
+def _kept(group: _Group) -> list[np.ndarray | range]:
     """Per piece, the positions (into piece.rows) of the rows that are the last written of their instance."""
-    every = np.concatenate([p.instances for p in group.pieces])
+    if all(isinstance(p.instances, range) for p in group.pieces):
+        spans = sorted((p.instances.start, p.instances.stop) for p in group.pieces if len(p.instances))
+        if all(a[1] <= b[0] for a, b in zip(spans, spans[1:])):  # no instance written twice: every row stays
+            return [range(len(p.instances)) for p in group.pieces]
+    every = np.concatenate([np.asarray(p.instances) for p in group.pieces])
     _, last_reversed = np.unique(every[::-1], return_index=True)
     last = np.zeros(len(every), dtype=bool)
     last[len(every) - 1 - last_reversed] = True
@@ -97,11 +119,14 @@ class _Reader:
             if self._cached is None or self._cached[0] != piece.source:
                 self._cached = (piece.source, self.rd.read(path, None, self.schema))
             table = self._cached[1]
-            return table.take(pa.array(piece.rows[take]))
+            if (isinstance(piece.rows, range) and isinstance(take, range) and take == range(len(piece.rows))
+                    and len(piece.rows) == table.num_rows):
+                return table
+            return table.take(pa.array(np.asarray(piece.rows)[np.asarray(take)]))
         filters = [(name, "=", value) for name, value in zip(KEY, key)]
         table = pq.read_table(path, schema=self.schema, filters=filters)
         # the filtered rows keep their order within the file: piece.rows is increasing
-        return table.take(pa.array(take))
+        return table.take(pa.array(np.asarray(take)))
 
 
 def write_solutions(rd: results.RunDirectory, current: dict[tuple[str, str], str] | None,
@@ -134,15 +159,15 @@ def write_solutions(rd: results.RunDirectory, current: dict[tuple[str, str], str
             for group in chosen:
                 timing = lookup.get(group.key, (np.nan,) * len(results.TIMING_METRICS))
                 kept = _kept(group)
-                spans = [(p.instances[k].min(), p.instances[k].max(), i) for i, (p, k) in enumerate(zip(group.pieces, kept))
-                         if len(k)]
+                spans = [(*p.span(k), i) for i, (p, k) in enumerate(zip(group.pieces, kept)) if len(k)]
                 spans.sort()
                 disjoint = all(a[1] < b[0] for a, b in zip(spans, spans[1:]))
                 if disjoint:
                     parts = []
                     for _, _, i in spans:
                         p, k = group.pieces[i], kept[i]
-                        k = k[np.argsort(p.instances[k], kind="stable")]
+                        if not (isinstance(k, range) and isinstance(p.instances, range)):  # else in order already
+                            k = np.asarray(k)[np.argsort(np.asarray(p.instances)[np.asarray(k)], kind="stable")]
                         parts.append((p, k))
                 else:  # overlapping pieces: this configuration's rows sorted together
                     parts = [(p, k) for p, k in zip(group.pieces, kept) if len(k)]
