@@ -80,6 +80,7 @@ def test_the_readme_configuration_of_a_large_sweep_loads_and_is_within_its_limit
     (tmp_path / "big.toml").write_text(block, encoding="utf-8")
     cfg = config.load_config(tmp_path / "big.toml")
     assert [s.name for s in cfg.sets] == ["random"] and cfg.limits.instances == 10_000_000
+    assert cfg.chunk_size == 10_000  # the pieces the README's table was measured with
     assert not cfg.timing.enabled and not cfg.invariance.enabled
     default = config.load_config("default")
     with pytest.raises(config.ConfigError, match="limits.instances"):

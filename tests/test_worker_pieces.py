@@ -63,6 +63,40 @@ def test_dask_local_cluster_gives_the_rows_of_the_serial_executor(tmp_path):
     pd.testing.assert_frame_equal(_rows(serial), _rows(dask))
 
 
+EXITING = """
+import os
+import numpy as np
+from ldbench.methods import Method, Solution
+
+class ExitsOnFive(Method):
+    name = "exits-on-five"
+    summary = "ends its process on instance 5"
+    def solve(self, p):
+        if p.name == "random-00005":
+            os._exit(3)
+        return Solution(np.linalg.pinv(p.L) @ p.Y)
+"""
+
+
+@pytest.mark.slow
+def test_a_dask_worker_that_dies_costs_only_its_own_piece_of_work(tmp_path, sliceable):
+    """Pieces built from recipes travel with their tasks: the worker a method kills takes no other piece of
+    work with it (scattered payloads would be lost with it, and every method's tasks of those pieces)."""
+    pytest.importorskip("distributed")
+    plugin = tmp_path / "exits.py"
+    plugin.write_text(EXITING, encoding="utf-8")
+    config = replace(load_config("default").with_overrides(sets=["random[size=48]"], methods=["pinv", "exits-on-five"],
+                                                           no_timing=True, no_invariance=True), chunk_size=8)
+    assert problems.get_set("random", size=48).names[5] == "random-00005"
+    out = loop.run(config, tmp_path / "dask", executor="dask", jobs=2, plugins=[str(plugin)], progress=False,
+                   note=lambda t: None)
+    rows = out.results.solutions
+    pinv = rows[rows.method_key == "pinv"]
+    assert sorted(pinv.instance) == list(range(48)) and (pinv.status == "solved").all()
+    mine = rows[rows.method_key == "exits-on-five"]
+    assert set(range(8, 48)) <= set(mine.instance)  # its other pieces ran; the piece of instance 5 failed
+
+
 def test_a_free_worker_takes_a_piece_of_a_payload_it_had_else_one_no_other_worker_had():
     from collections import deque
 
@@ -130,6 +164,7 @@ def test_pieces_built_from_recipes_carry_ranges_and_resume_from_the_rows_left(tm
     mine = [t for t in tasks if t.key == "pinv"]
     assert [np.asarray(t.instances)[np.asarray(t.todo)].tolist() for t in mine[:2]] == [
         list(range(10, 16)), [*range(16, 20), *range(21, 32)]]
+    assert all(t.todo == range(len(t.instances)) for t in mine[2:])  # nothing done there: still a range
     full = loop.run(config, tmp_path / "full", executor="serial", progress=False, note=lambda t: None)
     rows = full.results.solutions.set_index(["method_key", "instance"]).sort_index()
     limits = loop._limits(config)

@@ -397,9 +397,14 @@ class _Process:
                     yield (i, value, None) if kind == "result" else (i, None, value)
 
 
+INLINE_BYTES = 64 * 1024  # a payload up to this size (a piece's recipe) is sent with each task, not scattered
+
+
 class _Dask:
     """dask.distributed: an existing cluster at ``scheduler``, or a LocalCluster of ``jobs`` processes.
-    Dask retries a piece whose worker died and then reports it failed: no crash isolation per instance."""
+    Dask retries a piece whose worker died and then reports it failed: no crash isolation per instance.
+    A payload the cluster keeps (scattered: the instances of a piece the driver built) is lost with its
+    worker, and so are the pieces of work that need it; a recipe is small and travels with each task."""
 
     name = "dask"
 
@@ -434,8 +439,13 @@ class _Dask:
     def put(self, blob):
         if isinstance(blob, Blob):  # pickled here once; the cluster keeps it from now on
             data, blob.value = blob.get(), None
-            return self.client.scatter(data, broadcast=False, hash=False)
-        return self.client.scatter(blob, broadcast=False, hash=False)
+        else:
+            data = blob
+        if len(data) <= INLINE_BYTES:
+            # A recipe travels with each task: a piece scattered to a worker is lost with it, and every task
+            # of the piece (every method's) would be cancelled with it instead of running elsewhere.
+            return data
+        return self.client.scatter(data, broadcast=False, hash=False)
 
     def map(self, calls: list[tuple], before: Callable | None = None, workers: int | None = None):
         pending = deque(enumerate(calls))

@@ -383,9 +383,13 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
             todo_by_method = []
             for pm in planned:
                 done = done_rows.get((name, pm.key, pm.hash))
-                todo = range(len(idx)) if done is None else np.flatnonzero(~np.isin(np.asarray(idx), done))
+                if isinstance(idx, range):  # done rows (sorted) inside the range only: nothing per instance else
+                    lo, hi = np.searchsorted(done, [idx.start, idx.stop]) if done is not None else (0, 0)
+                    todo = range(len(idx)) if lo == hi else np.flatnonzero(~np.isin(np.asarray(idx), done[lo:hi]))
+                else:
+                    todo = np.arange(len(idx)) if done is None else np.flatnonzero(~np.isin(idx, done))
                 if len(todo):
-                    todo_by_method.append((pm, todo if isinstance(idx, range) else np.asarray(todo)))
+                    todo_by_method.append((pm, todo))
             if not todo_by_method:
                 continue
             bid = len(blobs)
@@ -439,11 +443,11 @@ def pending_work(plan: Plan, rd: results.RunDirectory, token: str, forced: dict 
 
 
 def _done_instances(rd: results.RunDirectory) -> dict[tuple[str, str, str], np.ndarray]:
-    """The instances with a solution row already, per (set, method_key, method_hash)."""
+    """The instances with a solution row already, per (set, method_key, method_hash), sorted."""
     done: dict[tuple[str, str, str], list] = {}
     for s, i, key, hash_ in rd.done_keys("solutions"):
         done.setdefault((s, key, hash_), []).append(i)
-    return {k: np.asarray(v, dtype=np.int64) for k, v in done.items()}
+    return {k: np.sort(np.asarray(v, dtype=np.int64)) for k, v in done.items()}
 
 
 class BoundedCache(dict):

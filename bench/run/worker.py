@@ -28,7 +28,7 @@ from ldbench import methods, problems
 from ldbench.bench.grade import invariance, metrics, set_parts
 from ldbench.methods import BatchSolution, Method, Solution
 
-from . import results, timing
+from . import batch_checks, results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
 from .plan import DIED, Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
@@ -350,37 +350,8 @@ def _batchable(method: Method, task: Task, graded, prints: _Prints) -> bool:
             and task.streak.count == 0):
         return False
     if prints.runs_are_names is None:  # the same for every method of the piece: checked once, on the grading copy
-        prints.runs_are_names = _runs_are_names(graded.pset, graded.runs)
+        prints.runs_are_names = batch_checks.runs_are_names(graded.pset, graded.runs)
     return prints.runs_are_names
-
-
-def _runs_are_names(pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
-    """Whether the runs start exactly where an instance's name changes and no name comes back later."""
-    names = pset.names
-    changes = np.flatnonzero(names[1:] != names[:-1]) + 1
-    starts = np.fromiter((run[0] for run in runs), dtype=np.intp, count=len(runs))
-    return (len(starts) == len(changes) + 1 and starts[0] == 0 and np.array_equal(starts[1:], changes)
-            and len(set(names.tolist())) == len(starts))
-
-
-def _batch_contract(sol, n: int) -> bool:
-    if not isinstance(sol, BatchSolution) or not isinstance(sol.f, np.ndarray) or sol.f.shape != (n, 12):
-        return False
-    if np.shape(sol.status) != (n,) or np.shape(sol.message) != (n,):
-        return False
-    if not all(type(m) is str for m in set(sol.message.tolist())):
-        return False
-    return sol.eps is None or np.shape(sol.eps) == (n, 6)
-
-
-def _batch_iterations(info, n: int) -> np.ndarray:
-    """A batch's iterations as the per-call rows record them: a number per instance, else NaN."""
-    it = info.get("iterations") if isinstance(info, dict) else None
-    if isinstance(it, np.ndarray) and it.shape == (n,) and it.dtype.kind in "iuf":
-        return it.astype(float)
-    if isinstance(it, (int, float, np.integer, np.floating)) and not isinstance(it, bool):
-        return np.full(n, float(it))
-    return np.full(n, np.nan)
 
 
 def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray], limits: Limits,
@@ -403,7 +374,7 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
             return None
         sol, outcome, _ = g.call("solve_batch", limits.for_phase("solve_batch", n), method.solve_batch, pset,
                                  position=0, run_end=n)
-    if outcome is not None or raised or not _batch_contract(sol, n):
+    if outcome is not None or raised or not batch_checks.keeps_contract(sol, n):
         return None
     if set_changes(prints.whole, pset):
         return None
@@ -412,7 +383,7 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
     eps = np.full((n, 6), np.nan) if sol.eps is None else np.array(sol.eps, dtype=float, order="C")
     status = np.asarray(sol.status, dtype=object)
     message = np.asarray(sol.message, dtype=object).copy()
-    iterations = _batch_iterations(sol.info, n)
+    iterations = batch_checks.iterations(sol.info, n)
     unsolved = status != "solved"
     if unsolved.any():
         again = [run for run in runs if unsolved[run].any()]

@@ -1,0 +1,40 @@
+"""The batch path's checks (``worker.solve_batched``): whether a piece's runs are those ``solve_batch``
+makes, whether what it returned keeps the contract, and its iterations as per-call rows record them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ldbench import problems
+from ldbench.methods import BatchSolution
+
+
+def runs_are_names(pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
+    """Whether the runs start exactly where an instance's name changes and no name comes back later."""
+    names = pset.names
+    changes = np.flatnonzero(names[1:] != names[:-1]) + 1
+    starts = np.fromiter((run[0] for run in runs), dtype=np.intp, count=len(runs))
+    return (len(starts) == len(changes) + 1 and starts[0] == 0 and np.array_equal(starts[1:], changes)
+            and len(set(names.tolist())) == len(starts))
+
+
+def keeps_contract(sol, n: int) -> bool:
+    """Whether ``solve_batch`` returned what the contract says for n instances: a ``BatchSolution`` with f
+    (n, 12), n statuses and n messages (text), eps None or (n, 6)."""
+    if not isinstance(sol, BatchSolution) or not isinstance(sol.f, np.ndarray) or sol.f.shape != (n, 12):
+        return False
+    if np.shape(sol.status) != (n,) or np.shape(sol.message) != (n,):
+        return False
+    if not all(type(m) is str for m in set(sol.message.tolist())):
+        return False
+    return sol.eps is None or np.shape(sol.eps) == (n, 6)
+
+
+def iterations(info, n: int) -> np.ndarray:
+    """A batch's iterations as the per-call rows record them: a number per instance, else NaN."""
+    it = info.get("iterations") if isinstance(info, dict) else None
+    if isinstance(it, np.ndarray) and it.shape == (n,) and it.dtype.kind in "iuf":
+        return it.astype(float)
+    if isinstance(it, (int, float, np.integer, np.floating)) and not isinstance(it, bool):
+        return np.full(n, float(it))
+    return np.full(n, np.nan)
