@@ -26,7 +26,7 @@ import numpy as np
 
 from . import native_qp
 from .certificate import (
-    ACTIVE_TOL, AGREE_TOL, CANDIDATE_TOL, COMPLEMENTARITY_TOL, PRIMAL_TOL, STATIONARITY_TOL, Rows,
+    ACTIVE_TOL, CANDIDATE_TOL, COMPLEMENTARITY_TOL, PRIMAL_TOL, STATIONARITY_TOL, Rows,
     solve_phase_one,
 )
 

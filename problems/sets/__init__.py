@@ -218,7 +218,12 @@ def rng_for(name: str, options: Mapping[str, Any]) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(seed))
 
 
-def box_inertia(mass: float, dims) -> np.ndarray:
-    """Inertia of a solid box about its centre, in its own axes: m/12 (b^2 + c^2, ...)."""
-    a, b, c = np.asarray(dims, dtype=float) ** 2
-    return mass / 12.0 * np.diag([b + c, a + c, a + b])
+def box_inertia(mass, dims) -> np.ndarray:
+    """Inertia of a solid box about its centre, in its own axes: m/12 (b^2 + c^2, ...); for n boxes at once
+    with mass (n,) and dims (n, 3), (n, 3, 3)."""
+    squares = np.asarray(dims, dtype=float) ** 2
+    a, b, c = squares[..., 0], squares[..., 1], squares[..., 2]
+    diagonal = (np.asarray(mass, dtype=float) / 12.0)[..., None] * np.stack([b + c, a + c, a + b], axis=-1)
+    out = np.zeros(diagonal.shape + (3,))
+    out[..., [0, 1, 2], [0, 1, 2]] = diagonal
+    return out

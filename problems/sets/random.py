@@ -307,10 +307,7 @@ def build_slice(start: int, stop: int, size: int, state: dict | None = None) -> 
     upper[:, 3:6] = (v[:, 0] * mass * G * _norms(r1))[:, None]
     upper[:, 6:9] = (u[:, 1] * mass * G)[:, None]
     upper[:, 9:12] = (v[:, 1] * mass * G * _norms(r2))[:, None]
-    squares = dims ** 2
-    a, b, c = squares[:, 0], squares[:, 1], squares[:, 2]
-    body = np.zeros((n, 3, 3))  # box_inertia: m/12 (b^2 + c^2, ...) on the diagonal
-    body[:, [0, 1, 2], [0, 1, 2]] = (mass / 12.0)[:, None] * np.stack([b + c, a + c, a + b], axis=1)
+    body = box_inertia(mass, dims)
     cols = {"mass": mass, "inertia": np.matmul(np.matmul(R, body), R.transpose(0, 2, 1)), "r1": r1, "r2": r2}
     for k, key in enumerate(("accel", "omega", "alpha")):
         cols[key] = np.zeros((n, 3))
