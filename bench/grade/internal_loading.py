@@ -14,7 +14,7 @@ import numpy as np
 from ldbench import problems
 from ldbench.problems.sets import units as units_set
 
-from . import set_parts
+from . import grade_kernels, set_parts
 
 SQUEEZE_MIN_DISTANCE = 1e-12  # squeeze is NaN when the grasps are closer than this (m)
 BLOCK = 256  # instances per block where a (n, 12, 12) array would be made whole
@@ -174,8 +174,19 @@ def virtual_link_loads(pset: problems.ProblemSet, f_internal) -> np.ndarray:
     return np.concatenate([np.einsum("nij,nj->ni", frame, l_F), np.einsum("nij,nj->ni", frame, l_n)], axis=1)
 
 
-def _internal_columns(pset: problems.ProblemSet, f: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> dict:
-    """The columns ``INTERNAL_COLUMNS`` for answers f in SI; w_i = L_i f_i (n, 6)."""
+def _internal_columns(pset: problems.ProblemSet, f: np.ndarray, w1: np.ndarray, w2: np.ndarray,
+                      compiled: bool = False) -> dict:
+    """The columns ``INTERNAL_COLUMNS`` for answers f in SI; w_i = L_i f_i (n, 6). ``compiled``: the per-row
+    passes of ``grade_kernels`` (the same bits), where the operands' layout allows."""
+    if compiled and len(pset):
+        G, GM, As, scale = set_parts.part(pset, "motion", lambda: _motion_parts(pset))
+        half = set_parts.part(pset, "half_grasp_line", lambda: (pset.r1 - pset.r2) / 2.0)
+        frame = _link_frame(pset)
+        u, apart = set_parts.part(pset, "grasp_line", lambda: _grasp_line(pset))
+        if grade_kernels.fits(f, w1, w2, G, GM, scale, half, frame, u):
+            lam = np.linalg.solve(As, grade_kernels.motion_rhs(G, f, scale)[..., None])[..., 0]
+            columns = grade_kernels.internal_rows(f, lam, scale, GM, half, frame, u, apart, w1, w2)
+            return {name: columns[:, k].copy() for k, name in enumerate(INTERNAL_COLUMNS)}
     out: dict[str, np.ndarray] = {}
     h = (w2 - w1) / 2.0                            # the virtual stick at the CoM, = eps for c1 = 1/2 (eq. 20)
     out["vs_force"] = row_norm(h, 0, 3)

@@ -1,0 +1,235 @@
+"""The per-row arithmetic of grading compiled: numpy's operations in numpy's order, so the same bits.
+
+``metrics.evaluate_arrays`` spends most of its time per row in a dozen passes of small products (``einsum``
+over 3, 6 or 12 terms) and in the internal-loading columns, each pass a numpy call over the whole piece. The
+kernels here do those passes in one loop per instance, with every operation numpy does in the order it does
+it, so that every column keeps its bits (``tests/test_metrics_exact.py``):
+
+- ``np.einsum("ni,ni->n", a, b)`` and ``np.einsum("nij,nj->ni", A, x)`` with the summed axis contiguous in both
+  operands run numpy's two-lane loop of the x86-64 baseline (``sum_of_products_contig_contig_outstride0_two``
+  without FMA): lane ``k % 2`` takes ``a_k * b_k + lane``, eight terms at a time from the last pair down,
+  and the result is ``(lane0 + lane1) + 0.0``. ``_dot``.
+- ``np.einsum("nji,nj->ni", A, x)`` (the summed axis strided) adds ``A_ji x_j`` for ``j = 0, 1, ...`` to a zero.
+- ``row_sum`` and ``row_norm`` of ``internal_loading`` add the columns from the first one; ``np.cross`` is
+  ``a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0``; ``np.maximum`` of values that are never a signed zero
+  against an unsigned one is the larger or NaN.
+
+The order of ``einsum`` is a property of the numpy build, not of the machine (it is compiled for the
+baseline), and numba does not contract a product and a sum into an FMA unless told to; still, nothing here
+is taken on trust: ``ready()`` compiles the kernels (once per machine, then from numba's cache) and grades a
+test piece both ways (``self_test``), with zeros of both signs, infinities, NaN and huge values among the
+answers. Only if every column agrees bit for bit are the kernels used; else numpy's passes are, with a
+warning saying why. ``fits`` sends any operand whose layout would make numpy take another loop to numpy.
+"""
+
+from __future__ import annotations
+
+import warnings
+from functools import lru_cache
+
+import numpy as np
+
+_KERNELS = None
+_TESTING = False
+
+
+def _dot(a, b, count):  # pragma: no cover - compiled
+    """``np.einsum("i,i->", a[:count], b[:count])`` over a contiguous axis, as numpy's baseline loop adds it."""
+    acc0 = 0.0
+    acc1 = 0.0
+    k = 0
+    while count - k >= 8:
+        t0 = a[k + 6] * b[k + 6] + acc0
+        t1 = a[k + 7] * b[k + 7] + acc1
+        t0 = a[k + 4] * b[k + 4] + t0
+        t1 = a[k + 5] * b[k + 5] + t1
+        t0 = a[k + 2] * b[k + 2] + t0
+        t1 = a[k + 3] * b[k + 3] + t1
+        acc0 = a[k] * b[k] + t0
+        acc1 = a[k + 1] * b[k + 1] + t1
+        k += 8
+    while k < count:
+        acc0 = a[k] * b[k] + acc0
+        acc1 = (a[k + 1] * b[k + 1] if k + 1 < count else 0.0 * 0.0) + acc1
+        k += 2
+    return (acc0 + acc1) + 0.0
+
+
+def _nan_max(x, y):  # pragma: no cover - compiled
+    """``np.maximum`` of two values that are not a +0.0 / -0.0 pair."""
+    if x != x or y != y:
+        return x + y  # a NaN
+    return x if x >= y else y
+
+
+def _wrench_rows(L1, L2, Y, f, w1, w2, res):  # pragma: no cover - compiled
+    """``w1 = L1 f1``, ``w2 = L2 f2`` (einsum ``nij,nj->ni``), ``r = w1 + w2 - Y`` and the largest ``|r|`` of its
+    force and its torque part (``res[:, 0]``, ``res[:, 1]``)."""
+    for n in range(f.shape[0]):
+        fn = f[n]
+        for i in range(6):
+            w1[n, i] = _dot(L1[n, i], fn[0:6], 6)
+            w2[n, i] = _dot(L2[n, i], fn[6:12], 6)
+        for part in range(2):
+            m = 0.0
+            for i in range(3 * part, 3 * part + 3):
+                a = abs((w1[n, i] + w2[n, i]) - Y[n, i])
+                m = a if i == 3 * part else _nan_max(m, a)
+            res[n, part] = m
+
+
+def _motion_rhs(G, f, scale, b):  # pragma: no cover - compiled
+    """``b = einsum("nij,nj->ni", G, f) * scale`` (``internal_loading.motion_part``)."""
+    for n in range(f.shape[0]):
+        for i in range(6):
+            b[n, i] = _dot(G[n, i], f[n], 12) * scale[n, i]
+
+
+def _internal_rows(f, lam, scale, GM, half, frame, u, apart, w1, w2, out):  # pragma: no cover - compiled
+    """The columns ``internal_loading.INTERNAL_COLUMNS`` (``out[:, k]``) from ``lam`` solved for ``b``."""
+    h, fm, fi, sq = np.empty(6), np.empty(12), np.empty(12), np.empty(12)
+    lF, ln, c, d = np.empty(3), np.empty(3), np.empty(6), np.empty(3)
+    for n in range(f.shape[0]):
+        for i in range(6):
+            h[i] = (w2[n, i] - w1[n, i]) / 2.0
+        out[n, 0] = np.sqrt((h[0] * h[0] + h[1] * h[1]) + h[2] * h[2])
+        out[n, 1] = np.sqrt((h[3] * h[3] + h[4] * h[4]) + h[5] * h[5])
+        for k in range(12):  # f_m = einsum("nji,nj->ni", G M*, lam * scale)
+            acc = 0.0
+            for j in range(6):
+                acc = acc + GM[n, j, k] * (lam[n, j] * scale[n, j])
+            fm[k] = acc + 0.0
+            fi[k] = f[n, k] - fm[k]
+            sq[k] = fi[k] * fi[k]
+        out[n, 2] = _nan_max(np.sqrt((sq[0] + sq[1]) + sq[2]), np.sqrt((sq[6] + sq[7]) + sq[8]))
+        out[n, 3] = _nan_max(np.sqrt((sq[3] + sq[4]) + sq[5]), np.sqrt((sq[9] + sq[10]) + sq[11]))
+        h0, h1, h2 = half[n, 0], half[n, 1], half[n, 2]
+        for i in range(3):
+            lF[i] = (fi[6 + i] - fi[i]) / 2.0
+        c2 = (h1 * fi[8] - h2 * fi[7], h2 * fi[6] - h0 * fi[8], h0 * fi[7] - h1 * fi[6])  # half x F2
+        c1 = (h1 * fi[2] - h2 * fi[1], h2 * fi[0] - h0 * fi[2], h0 * fi[1] - h1 * fi[0])  # half x F1
+        for i in range(3):
+            ln[i] = (((fi[9 + i] + c2[i]) - fi[3 + i]) + c1[i]) / 2.0
+        for i in range(3):
+            c[i] = _dot(frame[n, i], lF, 3)
+            c[3 + i] = _dot(frame[n, i], ln, 3)
+        out[n, 4] = c[0]
+        out[n, 5] = np.sqrt(c[1] * c[1] + c[2] * c[2])
+        out[n, 6] = abs(c[3])
+        out[n, 7] = np.sqrt(c[4] * c[4] + c[5] * c[5])
+        for i in range(3):
+            d[i] = f[n, i] - f[n, 6 + i]
+        out[n, 8] = _dot(d, u[n], 3) / 2.0 if apart[n] else np.nan
+
+
+def _cost_share(weights, f, w1, Y, yf2, shared, cost, share):  # pragma: no cover - compiled
+    """``cost = 0.5 * einsum("ni,ni->n", weights, f * f)`` and ``share1`` (``w1_F . Y_F / |Y_F|^2`` where shared)."""
+    ff = np.empty(12)
+    for n in range(f.shape[0]):
+        for k in range(12):
+            ff[k] = f[n, k] * f[n, k]
+        cost[n] = 0.5 * _dot(weights[n], ff, 12)
+        share[n] = _dot(w1[n], Y[n], 3) / yf2[n] if shared[n] else np.nan
+
+
+def _compile():
+    global _KERNELS
+    if _KERNELS is None:
+        from numba import njit
+
+        jit = njit(cache=True, nogil=True, error_model="numpy")
+        inline = njit(cache=True, nogil=True, error_model="numpy", inline="always")
+        global _dot, _nan_max
+        _dot, _nan_max = inline(_dot), inline(_nan_max)
+        _KERNELS = {name: jit(fn) for name, fn in (("wrench_rows", _wrench_rows), ("motion_rhs", _motion_rhs),
+                                                   ("internal_rows", _internal_rows), ("cost_share", _cost_share))}
+    return _KERNELS
+
+
+def fits(*arrays: np.ndarray) -> bool:
+    """Whether every operand is a C-contiguous float64 array (the layout in which numpy takes the loops above)."""
+    return all(type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous for a in arrays)
+
+
+def wrench_rows(L1, L2, Y, f) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``w1``, ``w2`` (n, 6) and the residual's force and torque parts ``|L f - Y|_inf`` (n,), as
+    ``metrics.evaluate_arrays`` computes them."""
+    n = len(f)
+    w1, w2, res = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 2))
+    _compile()["wrench_rows"](L1, L2, Y, f, w1, w2, res)
+    return w1, w2, res[:, 0].copy(), res[:, 1].copy()
+
+
+def motion_rhs(G, f, scale) -> np.ndarray:
+    b = np.empty((len(f), 6))
+    _compile()["motion_rhs"](G, f, scale, b)
+    return b
+
+
+def internal_rows(f, lam, scale, GM, half, frame, u, apart, w1, w2) -> np.ndarray:
+    out = np.empty((len(f), 9))
+    _compile()["internal_rows"](f, lam, scale, GM, half, frame, u, apart, w1, w2, out)
+    return out
+
+
+def cost_share(weights, f, w1, Y, yf2, shared) -> tuple[np.ndarray, np.ndarray]:
+    n = len(f)
+    cost, share = np.empty(n), np.empty(n)
+    _compile()["cost_share"](weights, f, w1, Y, yf2, shared, cost, share)
+    return cost, share
+
+
+def testing() -> bool:
+    """True while ``self_test`` grades its piece (both ways, told which)."""
+    return _TESTING
+
+
+def self_test() -> str:
+    """'' when grading a test piece with the kernels gives every column of grading with numpy's passes bit for
+    bit, else what differs. The answers include exact zeros of both signs, infinities, NaN and huge values."""
+    global _TESTING
+    from ldbench import methods, problems
+
+    from . import metrics
+
+    pset = problems.get_slice("random", 0, 96, size=96)
+    f = methods.get("pinv").solve_batch(pset).f.copy()
+    rng = np.random.default_rng(7)
+    f[::7] = np.round(f[::7])              # exact zeros, and ties of the products
+    f[1::9] *= -0.0                        # negative zeros
+    f[2::11, rng.integers(0, 12)] = np.inf
+    f[3::13, rng.integers(0, 12)] = np.nan
+    f[4::17] *= 1e200                      # products that overflow
+    f[5::19] = -f[5::19, ::-1]
+    f[6] = 0.0
+    sol = methods.BatchSolution(np.ascontiguousarray(f), np.array(["solved"] * len(pset), dtype=object))
+    _TESTING = True
+    try:
+        with np.errstate(all="ignore"):  # the overflows are meant
+            want = metrics.evaluate_arrays(pset, sol, compiled=False)
+            got = metrics.evaluate_arrays(pset, sol, compiled=True)
+    finally:
+        _TESTING = False
+    for column, a in want.items():
+        b = got[column]
+        if a.dtype.kind == "f":
+            nan = np.isnan(a)
+            same = (nan == np.isnan(b)).all() and (a[~nan].view(np.uint64) == b[~nan].view(np.uint64)).all()
+        else:
+            same = (a == b).all()
+        if not same:
+            return f"column {column} differs from numpy's on the test piece"
+    return ""
+
+
+@lru_cache(maxsize=1)
+def ready() -> bool:
+    """Whether grading uses the kernels: numba compiles (or loads) them and ``self_test`` passes; else numpy's
+    passes serve, with a warning saying why."""
+    try:
+        why = self_test()
+    except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot compile: numpy's passes serve
+        why = f"{type(exc).__name__}: {exc}"
+    if why:
+        warnings.warn(f"grading runs numpy's passes (slower, the same columns): {why}", stacklevel=2)
+    return not why

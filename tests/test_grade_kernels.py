@@ -1,0 +1,79 @@
+"""The compiled per-row passes of grading (``bench.grade.grade_kernels``) give numpy's columns bit for bit: on
+every default set with the answers of several methods and hand-made edge cases, on drawn answers (hypothesis),
+and their self-test fails for a kernel that adds in another order."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ldbench import methods, problems
+from ldbench.bench.grade import grade_kernels, metrics
+from ldbench.methods import BatchSolution
+
+from test_metrics_exact import METHODS, edge_answers, same_bits, synthetic_reference
+
+
+def both_ways(pset, sol, ref, method):
+    want = metrics.evaluate_arrays(pset, sol, ref, method, compiled=False)
+    got = metrics.evaluate_arrays(pset, sol, ref, method, compiled=True)
+    return [c for c in metrics.METRIC_COLUMNS if not same_bits(got[c], want[c])]
+
+
+def c_order(sol):
+    return BatchSolution(np.ascontiguousarray(sol.f), np.asarray(sol.status, dtype=object), sol.eps, sol.message)
+
+
+def test_the_kernels_pass_their_self_test_on_this_machine():
+    assert grade_kernels.self_test() == ""
+    assert grade_kernels.ready()
+
+
+@pytest.mark.parametrize("name", problems.default_sets())
+def test_compiled_grading_keeps_every_bit_on_every_default_set(name, monkeypatch):
+    pset = problems.get_set(name)
+    if len(pset) > 200:
+        pset = pset[np.linspace(0, len(pset) - 1, 200).astype(int)]
+    answers = [(methods.get(m), c_order(methods.get(m).solve_batch(pset))) for m in METHODS]
+    answers.append((methods.get("pinv"), c_order(edge_answers(pset, answers[0][1].f))))
+    used = []
+    real = grade_kernels.wrench_rows
+    monkeypatch.setattr(grade_kernels, "wrench_rows", lambda *a: used.append(1) or real(*a))
+    for method, sol in answers:
+        for ref in (synthetic_reference(pset, answers[1][1].f), None):
+            with np.errstate(all="ignore"):
+                bad = both_ways(pset, sol, ref, method)
+            assert not bad, f"{name}, {method.name}, reference={ref is not None}: {bad}"
+    if name != "units":  # graded in SI, on arrays mapped back (another layout): numpy's passes
+        assert used, "the compiled passes were not used"
+
+
+_SET = problems.get_slice("random", 0, 16, size=16)
+_VALUES = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                    st.sampled_from([0.0, -0.0, 1.0, -1.0, 5e-324, 1e308]),
+                    st.floats(-1e3, 1e3))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(_VALUES, min_size=16 * 12, max_size=16 * 12))
+def test_compiled_grading_keeps_every_bit_on_drawn_answers(values):
+    f = np.array(values, dtype=float).reshape(16, 12)
+    sol = BatchSolution(f, np.array(["solved"] * 16, dtype=object))
+    with np.errstate(all="ignore"):
+        assert both_ways(_SET, sol, synthetic_reference(_SET, f), methods.get("s-inverse-qp")) == []
+
+
+def _sequential_cost_share(weights, f, w1, Y, yf2, shared, cost, share):
+    """The cost and share added term after term from the first: the sum numpy's einsum does not do."""
+    for n in range(len(f)):
+        cost[n] = 0.5 * sum(float(weights[n, k] * f[n, k] * f[n, k]) for k in range(12))
+        s = w1[n, 0] * Y[n, 0] + w1[n, 1] * Y[n, 1] + w1[n, 2] * Y[n, 2]
+        share[n] = s / yf2[n] if shared[n] else np.nan
+
+
+def test_a_kernel_that_adds_in_another_order_fails_the_self_test(monkeypatch):
+    kernels = dict(grade_kernels._compile())
+    kernels["cost_share"] = _sequential_cost_share
+    monkeypatch.setattr(grade_kernels, "_KERNELS", kernels)
+    why = grade_kernels.self_test()
+    assert why.startswith("column ") and ("cost" in why or "share1" in why), why
