@@ -1112,8 +1112,14 @@ def _row(a: np.ndarray, i: int) -> np.ndarray:
     return a[i, ...]  # a view, also a 0-d one for a column of numbers
 
 
+_SCALARS = ("mass", "sweep", "t")
+_ROWS = tuple(name for name in _FIELD_NAMES if name not in (*_SCALARS, *_LABELS, "arms", "extra", "contacts"))
+
+
 def _instance(columns: Mapping, i: int, validated: bool = True) -> LoadProblem:
     """Instance i: a view on the rows (``validated``), or a ``LoadProblem`` built and checked from them."""
+    if validated and "arms" not in columns and "contacts" not in columns:
+        return _rigid_view(columns, i)
     arms = None
     if "arms" in columns:
         a = columns["arms"]
@@ -1139,6 +1145,21 @@ def _instance(columns: Mapping, i: int, validated: bool = True) -> LoadProblem:
         else:
             values[name] = _row(columns[name], i)
     return _view(LoadProblem, values) if validated else LoadProblem(**values)
+
+
+def _rigid_view(columns: Mapping, i: int) -> LoadProblem:
+    """``_instance(columns, i)`` of a set without arms and contacts, field by field as it makes them (the same
+    fields in the same order), without its per-field dispatch: a view is made per call of a method."""
+    values = dict.fromkeys(_FIELD_NAMES)
+    for name in _ROWS:  # columns of two or more dimensions: a[i] is the view a[i, ...]
+        values[name] = columns[name][i]
+    for name in _SCALARS:
+        values[name] = float(columns[name][i])
+    for name in _LABELS:
+        values[name] = str(columns[name][i])
+    extra = columns["extra"]
+    values["extra"] = ReadOnlyMapping({k: _row(v, i) for k, v in extra.items()} if extra else {})
+    return _view(LoadProblem, values)
 
 
 def _view(cls: type, state: dict):

@@ -25,8 +25,8 @@ def c_order(sol):
 
 
 def test_the_kernels_pass_their_self_test_on_this_machine():
-    assert grade_kernels.self_test() == ""
-    assert grade_kernels.ready()
+    assert metrics.kernels_self_test() == ""
+    assert metrics.kernels_ready()
 
 
 @pytest.mark.parametrize("name", problems.default_sets())
@@ -75,5 +75,5 @@ def test_a_kernel_that_adds_in_another_order_fails_the_self_test(monkeypatch):
     kernels = dict(grade_kernels._compile())
     kernels["cost_share"] = _sequential_cost_share
     monkeypatch.setattr(grade_kernels, "_KERNELS", kernels)
-    why = grade_kernels.self_test()
+    why = metrics.kernels_self_test()
     assert why.startswith("column ") and ("cost" in why or "share1" in why), why

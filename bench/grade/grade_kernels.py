@@ -16,21 +16,18 @@ it, so that every column keeps its bits (``tests/test_metrics_exact.py``):
 
 The order of ``einsum`` is a property of the numpy build, not of the machine (it is compiled for the
 baseline), and numba does not contract a product and a sum into an FMA unless told to; still, nothing here
-is taken on trust: ``ready()`` compiles the kernels (once per machine, then from numba's cache) and grades a
-test piece both ways (``self_test``), with zeros of both signs, infinities, NaN and huge values among the
-answers. Only if every column agrees bit for bit are the kernels used; else numpy's passes are, with a
-warning saying why. ``fits`` sends any operand whose layout would make numpy take another loop to numpy.
+is taken on trust: ``metrics.kernels_ready()`` compiles the kernels (once per machine, then from numba's cache)
+and grades a test piece both ways (``metrics.kernels_self_test``), with zeros of both signs, infinities, NaN
+and huge values among the answers. Only if every column agrees bit for bit are the kernels used; else numpy's
+passes are, with a warning saying why. ``fits`` sends any operand whose layout would make numpy take another
+loop to numpy.
 """
 
 from __future__ import annotations
 
-import warnings
-from functools import lru_cache
-
 import numpy as np
 
 _KERNELS = None
-_TESTING = False
 
 
 def _dot(a, b, count):  # pragma: no cover - compiled
@@ -177,59 +174,3 @@ def cost_share(weights, f, w1, Y, yf2, shared) -> tuple[np.ndarray, np.ndarray]:
     cost, share = np.empty(n), np.empty(n)
     _compile()["cost_share"](weights, f, w1, Y, yf2, shared, cost, share)
     return cost, share
-
-
-def testing() -> bool:
-    """True while ``self_test`` grades its piece (both ways, told which)."""
-    return _TESTING
-
-
-def self_test() -> str:
-    """'' when grading a test piece with the kernels gives every column of grading with numpy's passes bit for
-    bit, else what differs. The answers include exact zeros of both signs, infinities, NaN and huge values."""
-    global _TESTING
-    from ldbench import methods, problems
-
-    from . import metrics
-
-    pset = problems.get_slice("random", 0, 96, size=96)
-    f = methods.get("pinv").solve_batch(pset).f.copy()
-    rng = np.random.default_rng(7)
-    f[::7] = np.round(f[::7])              # exact zeros, and ties of the products
-    f[1::9] *= -0.0                        # negative zeros
-    f[2::11, rng.integers(0, 12)] = np.inf
-    f[3::13, rng.integers(0, 12)] = np.nan
-    f[4::17] *= 1e200                      # products that overflow
-    f[5::19] = -f[5::19, ::-1]
-    f[6] = 0.0
-    sol = methods.BatchSolution(np.ascontiguousarray(f), np.array(["solved"] * len(pset), dtype=object))
-    _TESTING = True
-    try:
-        with np.errstate(all="ignore"):  # the overflows are meant
-            want = metrics.evaluate_arrays(pset, sol, compiled=False)
-            got = metrics.evaluate_arrays(pset, sol, compiled=True)
-    finally:
-        _TESTING = False
-    for column, a in want.items():
-        b = got[column]
-        if a.dtype.kind == "f":
-            nan = np.isnan(a)
-            same = (nan == np.isnan(b)).all() and (a[~nan].view(np.uint64) == b[~nan].view(np.uint64)).all()
-        else:
-            same = (a == b).all()
-        if not same:
-            return f"column {column} differs from numpy's on the test piece"
-    return ""
-
-
-@lru_cache(maxsize=1)
-def ready() -> bool:
-    """Whether grading uses the kernels: numba compiles (or loads) them and ``self_test`` passes; else numpy's
-    passes serve, with a warning saying why."""
-    try:
-        why = self_test()
-    except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot compile: numpy's passes serve
-        why = f"{type(exc).__name__}: {exc}"
-    if why:
-        warnings.warn(f"grading runs numpy's passes (slower, the same columns): {why}", stacklevel=2)
-    return not why

@@ -63,6 +63,8 @@ contact conditions) are defined in ``ldbench.bench.grade.contact_metrics``.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import warnings
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -334,7 +336,7 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     floor_force, floor_torque = set_parts.part(pset, "residual_floor", lambda: (
         np.maximum(1.0, _inf_norm(Y[:, :3])), np.maximum(1.0, _inf_norm(Y[:, 3:]))))
     if compiled is None:
-        compiled = not grade_kernels.testing() and grade_kernels.ready()
+        compiled = kernels_ready()
     compiled = compiled and grade_kernels.fits(L1, L2, Y, f, pset.weights)
     if compiled:
         w1, w2, out["res_force"], out["res_torque"] = grade_kernels.wrench_rows(L1, L2, Y, f)
@@ -408,3 +410,47 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     out["honest"] = (solved & claimed_ok) | (infeasible & proven_infeasible)
     out["lie"] = (solved & ~claimed_ok) | (infeasible & known_feasible)
     return {c: np.asarray(out[c], dtype=t) for c, t in METRIC_COLUMNS.items()}
+
+
+def kernels_self_test() -> str:
+    """'' when grading a test piece with the compiled passes of ``grade_kernels`` gives every column of grading
+    with numpy's passes bit for bit, else what differs. The answers include exact zeros of both signs,
+    infinities, NaN, huge values and products that overflow."""
+    pset = problems.get_slice("random", 0, 96, size=96)
+    Lt = np.swapaxes(pset.L, 1, 2)
+    f = (Lt @ np.linalg.solve(pset.L @ Lt, pset.Y[..., None]))[..., 0]  # answers of L f = Y (the least norm)
+    rng = np.random.default_rng(7)
+    f[::7] = np.round(f[::7])              # exact zeros, and ties of the products
+    f[1::9] *= -0.0                        # negative zeros
+    f[2::11, rng.integers(0, 12)] = np.inf
+    f[3::13, rng.integers(0, 12)] = np.nan
+    f[4::17] *= 1e200
+    f[5::19] = -f[5::19, ::-1]
+    f[6] = 0.0
+    sol = BatchSolution(np.ascontiguousarray(f), np.array(["solved"] * len(pset), dtype=object))
+    with np.errstate(all="ignore"):  # the overflows are meant
+        want = evaluate_arrays(pset, sol, compiled=False)
+        got = evaluate_arrays(pset, sol, compiled=True)
+    for column, a in want.items():
+        b = got[column]
+        nan = np.isnan(a) if a.dtype.kind == "f" else np.zeros(len(a), dtype=bool)
+        if a.dtype.kind == "f":
+            same = (nan == np.isnan(b)).all() and (a[~nan].view(np.uint64) == b[~nan].view(np.uint64)).all()
+        else:
+            same = (a == b).all()
+        if not same:
+            return f"column {column} differs from numpy's on the test piece"
+    return ""
+
+
+@functools.lru_cache(maxsize=1)
+def kernels_ready() -> bool:
+    """Whether grading runs the compiled passes: numba compiles (or loads) them and ``kernels_self_test``
+    passes; else numpy's passes serve, with a warning saying why. Never raises."""
+    try:
+        why = kernels_self_test()
+    except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot compile: numpy's passes serve
+        why = f"{type(exc).__name__}: {exc}"
+    if why:
+        warnings.warn(f"grading runs numpy's passes (slower, the same columns): {why}", stacklevel=2)
+    return not why

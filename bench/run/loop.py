@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 
 from ldbench.bench import ConfigError, ResultsError
-from ldbench.bench.grade import grade_kernels
+from ldbench.bench.grade import metrics
 
 from . import combine, guard, inflight, results, timing, worker
 from .config import RunConfig
@@ -392,7 +392,7 @@ def _warm_up(plan: Plan, say) -> float:
     per worker, and none inside a timed or time-limited call). A warm-up that fails is noted; the method's
     own calls then meet the same error in their rows. Returns the seconds spent."""
     t0 = time.perf_counter()
-    grade_kernels.ready()  # grading's compiled passes, into numba's cache for the workers (never raises)
+    metrics.kernels_ready()  # grading's compiled passes, into numba's cache for the workers (never raises)
     done: set[type] = set()
     for pm in plan.methods:
         family = type(pm.method)

@@ -386,7 +386,7 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
     iterations = batch_checks.iterations(sol.info, n)
     unsolved = status != "solved"
     if unsolved.any():
-        again = [run for run in runs if unsolved[run].any()]
+        again = _runs_holding(runs, unsolved)
         todo = np.concatenate(again)
         redo, _ = solve_runs(method, pset, again, limits, todo, streak=Streak(), g=g, prints=prints, prepared=True)
         f[todo], eps[todo], iterations[todo] = redo.f[todo], redo.eps[todo], redo.info["iterations"][todo]
@@ -400,6 +400,16 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
     out = BatchSolution(f, status, None if np.isnan(eps).all() else eps, message)
     out.info["iterations"] = iterations
     return out, streak
+
+
+def _runs_holding(runs: list[np.ndarray], marked: np.ndarray) -> list[np.ndarray]:
+    """The runs (in order) that hold a marked position. Where the piece is one run per instance in order (the
+    usual piece of a set without trajectories), those of the marked positions, without a pass over every run."""
+    if len(runs) == len(marked):
+        at = np.flatnonzero(marked).tolist()
+        if all(len(runs[k]) == 1 and runs[k][0] == k for k in at):
+            return [runs[k] for k in at]
+    return [run for run in runs if marked[run].any()]
 
 
 class _Guarded:
