@@ -112,3 +112,21 @@ def test_a_batch_that_misbehaves_falls_back_to_per_call_rows(tmp_path, plugin, m
         odd = with_batch[with_batch.name.str[-1].str.isdigit()]
         assert "odd instance, per call" in set(odd.message)  # the per-call message, not the batch's
         assert set(with_batch.iterations.dropna()) <= {1.0, 7.0}
+
+
+@pytest.mark.parametrize("runs, marked, want", [
+    ([[0], [1], [2], [3]], [1, 3], [[1], [3]]),                   # one run per instance, in order
+    ([[1], [0], [2], [3]], [0, 2], [[0], [2]]),                   # one per instance, out of order
+    ([[0, 1], [2], [3, 4, 5]], [4], [[3, 4, 5]]),                 # trajectories: the whole run
+    ([[0, 1], [2], [3, 4, 5]], [0, 1, 2], [[0, 1], [2]]),
+    ([[0], [1], [2]], [], []),
+])
+def test_the_runs_solved_again_are_those_holding_an_unsolved_instance(runs, marked, want):
+    from ldbench.bench.run import worker
+
+    runs = [np.array(r) for r in runs]
+    n = sum(len(r) for r in runs)
+    mask = np.zeros(n, dtype=bool)
+    mask[marked] = True
+    got = worker._runs_holding(runs, mask)
+    assert [r.tolist() for r in got] == want

@@ -77,3 +77,22 @@ def test_a_kernel_that_adds_in_another_order_fails_the_self_test(monkeypatch):
     monkeypatch.setattr(grade_kernels, "_KERNELS", kernels)
     why = metrics.kernels_self_test()
     assert why.startswith("column ") and ("cost" in why or "share1" in why), why
+
+
+def test_solves_from_factors_made_once_are_numpys_solves_bit_for_bit():
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((500, 6, 6))
+    A[::3] = A[::3] @ np.swapaxes(A[::3], 1, 2) + 1e-9 * np.eye(6)      # ill-conditioned, symmetric
+    A[1::3] *= np.logspace(-8, 8, 6)                                      # badly scaled columns
+    A = np.ascontiguousarray(A)
+    lu = grade_kernels.factored(A)
+    assert lu is not None, "numpy's LAPACK (dgetrf, dgetrs) was not found"
+    for b in (rng.standard_normal((500, 6)), rng.standard_normal((500, 6)) * 1e150):
+        want = np.linalg.solve(A, b[..., None])[..., 0]
+        assert same_bits(lu.solve(b), want)
+
+
+def test_a_singular_matrix_is_left_to_numpys_solve():
+    A = np.ascontiguousarray(np.tile(np.eye(6), (4, 1, 1)))
+    A[2, 3] = 0.0
+    assert grade_kernels.factored(A) is None

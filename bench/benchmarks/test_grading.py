@@ -5,7 +5,9 @@ for the answers of ``s-inverse``, ``pinv`` and ``s-inverse-qp``.
 - ``test_rows_of_a_piece``: the three methods of a fresh piece, one after the other, as a worker grades
   them (the parts of grading that depend on the instances alone are computed for the first and kept for
   the others);
-- ``test_rows_of_one_method``: one method on a piece whose parts are kept already.
+- ``test_rows_of_one_method``: one method on a piece whose parts are kept already;
+- ``test_metric_columns``: ``metrics.evaluate_arrays`` alone on such a piece, with the compiled per-row passes
+  (``grade_kernels``) and with numpy's, side by side (the same columns bit for bit).
 
 The time per row is the benchmark's time over ``benchmark.extra_info["rows"]``. Run with
 ``pytest bench/benchmarks/test_grading.py --benchmark-only``; not collected by the default ``pytest`` run.
@@ -27,10 +29,16 @@ SIZE = 5000
 METHODS = ("s-inverse", "pinv", "s-inverse-qp")
 
 
+def _c_order(sol: methods.BatchSolution) -> methods.BatchSolution:
+    """The answers in C order, as the worker stores a batch's before grading it."""
+    return methods.BatchSolution(np.ascontiguousarray(sol.f, dtype=float), np.asarray(sol.status, dtype=object),
+                                 sol.eps, sol.message)
+
+
 @pytest.fixture(scope="module")
 def piece():
     blob = pickle.dumps(problems.get_slice("random", 0, SIZE, size=SIZE))
-    answers = [(methods.get(k), methods.get(k).solve_batch(pickle.loads(blob))) for k in METHODS]
+    answers = [(methods.get(k), _c_order(methods.get(k).solve_batch(pickle.loads(blob)))) for k in METHODS]
     reference = metrics.ReferenceArrays.of(reference_module.compute_reference(pickle.loads(blob)))
     return blob, answers, reference
 
@@ -53,3 +61,12 @@ def test_rows_of_one_method(benchmark, piece) -> None:
     worker.rows_columns(pset, np.arange(SIZE), method, "", sol, reference)  # its parts kept
     benchmark.extra_info.update(rows=SIZE, method=method.key)
     benchmark(worker.rows_columns, pset, np.arange(SIZE), method, "", sol, reference)
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+def test_metric_columns(benchmark, piece, compiled) -> None:
+    blob, answers, reference = piece
+    pset, (method, sol) = pickle.loads(blob), answers[2]
+    metrics.evaluate_arrays(pset, sol, reference, method, compiled=compiled)  # its parts kept
+    benchmark.extra_info.update(rows=SIZE, method=method.key, compiled=compiled)
+    benchmark(metrics.evaluate_arrays, pset, sol, reference, method, compiled=compiled)

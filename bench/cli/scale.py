@@ -10,9 +10,11 @@ where the sample is capped.
 Times per instance are the phase's wall time over the set's size (the accuracy phase also per row: one
 row per instance and method). Where the workers build the pieces (``process``, ``dask``), the accuracy
 phase includes building the instances and their reference; ``build in workers`` and ``reference in
-workers`` give the worker-seconds of those parts, summed over the workers, and ``methods' calls`` and
-``harness`` split the rest of the workers' seconds per row: inside the methods' own calls, and around them. The machine and its load decide
-the times: compare sizes within one invocation.
+workers`` give the worker-seconds of those parts, summed over the workers; ``grading copy in workers`` the
+worker-seconds of each piece's grading copy and of what grading needs of its instances alone (once per piece,
+shared by every method graded on it); and ``methods' calls`` and ``harness`` split the rest of the workers'
+seconds per row: inside the methods' own calls, and around them. The machine and its load decide the times:
+compare sizes within one invocation.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ SAMPLE_S = 0.05
 PHASES = ("build", "reference", "compile", "workers", "accuracy", "combine")
 # Where the workers build the pieces (the process and dask executors), the accuracy phase includes the
 # building of the instances and of their reference: their worker-seconds, summed over the workers.
-WORKER_PARTS = ("build in workers", "reference in workers")
+WORKER_PARTS = ("build in workers", "reference in workers", "grading copy in workers")
 # The accuracy phase's worker-seconds split: inside the methods' own calls (prepare, solve_batch, and the
 # per-call solves of what a batch left unsolved), and the harness around them (copies, fingerprints,
 # grading, the rows' table), per row.
@@ -140,16 +142,18 @@ def measure(size: int, methods: list[str], executor: str, jobs: int | None, out:
     seconds = {"build": d.get("build_sets_s"), "reference": d.get("reference_s"), "compile": d.get("compile_s"),
                "workers": d.get("workers_s"), "accuracy": d.get("solve_s"),
                "build in workers": d.get("worker_build_s"), "reference in workers": d.get("worker_reference_s"),
+               "grading copy in workers": d.get("worker_grading_copy_s"),
                "methods' calls": d.get("worker_method_s"),
                "harness": None if d.get("worker_task_s") is None else
                d["worker_task_s"] - d.get("worker_method_s", 0.0) - d.get("worker_build_s", 0.0)
-               - d.get("worker_reference_s", 0.0),
+               - d.get("worker_reference_s", 0.0) - d.get("worker_grading_copy_s", 0.0),
                "combine": d.get("combine_s")}
     per_method = {}
     for parts_of in outcome.results.run.get("work_parts", {}).values():
         for key, parts in parts_of.items():
             inside = parts.get("method", 0.0)
-            around = parts.get("task", 0.0) - inside - parts.get("build", 0.0) - parts.get("reference", 0.0)
+            around = (parts.get("task", 0.0) - inside - parts.get("build", 0.0) - parts.get("reference", 0.0)
+                      - parts.get("grading_copy", 0.0))
             per_method[key] = {"method_us_per_row": 1e6 * inside / size, "harness_us_per_row": 1e6 * around / size}
     return {"size": size, "methods": methods, "rows": outcome.results.rows, "per_method": per_method,
             "complete": outcome.complete, "seconds": seconds, "total_s": total,

@@ -17,7 +17,7 @@ it, so that every column keeps its bits (``tests/test_metrics_exact.py``):
 The order of ``einsum`` is a property of the numpy build, not of the machine (it is compiled for the
 baseline), and numba does not contract a product and a sum into an FMA unless told to; still, nothing here
 is taken on trust: ``metrics.kernels_ready()`` compiles the kernels (once per machine, then from numba's cache)
-and grades a test piece both ways (``metrics.kernels_self_test``), with zeros of both signs, infinities, NaN
+and grades a test piece both ways (``self_test``), with zeros of both signs, infinities, NaN
 and huge values among the answers. Only if every column agrees bit for bit are the kernels used; else numpy's
 passes are, with a warning saying why. ``fits`` sends any operand whose layout would make numpy take another
 loop to numpy.
@@ -129,6 +129,22 @@ def _cost_share(weights, f, w1, Y, yf2, shared, cost, share):  # pragma: no cove
         share[n] = _dot(w1[n], Y[n], 3) / yf2[n] if shared[n] else np.nan
 
 
+def _factor_rows(getrf, n, A, LU, dims, lu0, lus, piv0, pivs, info0, infos):  # pragma: no cover - compiled
+    """LAPACK's ``dgetrf`` of each ``A[k]`` (6 x 6), copied column by column into ``LU[k]`` as numpy's solve
+    copies it for LAPACK."""
+    for k in range(n):
+        for i in range(6):
+            for j in range(6):
+                LU[k, j, i] = A[k, i, j]
+        getrf(dims, dims, lu0 + k * lus, dims, piv0 + k * pivs, info0 + k * infos)
+
+
+def _solve_rows(getrs, n, trans, dims, one, lu0, lus, piv0, pivs, b0, bs, info0, infos):  # pragma: no cover
+    """LAPACK's ``dgetrs`` with one right-hand side ``b[k]`` (overwritten by the solution) per factored ``LU[k]``."""
+    for k in range(n):
+        getrs(trans, dims, one, lu0 + k * lus, dims, piv0 + k * pivs, b0 + k * bs, dims, info0 + k * infos)
+
+
 def _compile():
     global _KERNELS
     if _KERNELS is None:
@@ -139,7 +155,8 @@ def _compile():
         global _dot, _nan_max
         _dot, _nan_max = inline(_dot), inline(_nan_max)
         _KERNELS = {name: jit(fn) for name, fn in (("wrench_rows", _wrench_rows), ("motion_rhs", _motion_rhs),
-                                                   ("internal_rows", _internal_rows), ("cost_share", _cost_share))}
+                                                   ("internal_rows", _internal_rows), ("cost_share", _cost_share),
+                                                   ("factor_rows", _factor_rows), ("solve_rows", _solve_rows))}
     return _KERNELS
 
 
@@ -174,3 +191,106 @@ def cost_share(weights, f, w1, Y, yf2, shared) -> tuple[np.ndarray, np.ndarray]:
     cost, share = np.empty(n), np.empty(n)
     _compile()["cost_share"](weights, f, w1, Y, yf2, shared, cost, share)
     return cost, share
+
+
+_LAPACK = ()
+
+
+def _lapack():
+    """numpy's own LAPACK ``dgetrf`` and ``dgetrs`` (of the library whose ``dgesv`` ``np.linalg.solve`` calls) as
+    ctypes functions, or None where they are not found (another build of numpy)."""
+    global _LAPACK
+    if _LAPACK == ():
+        _LAPACK = None
+        import ctypes
+        import glob
+        import os
+
+        import numpy.linalg  # noqa: F401 - loads the library first, so that the same one is found below
+
+        libs = os.path.join(os.path.dirname(os.path.dirname(np.__file__)), "numpy.libs")
+        for path in sorted(glob.glob(os.path.join(libs, "libscipy_openblas64_*.so"))):
+            lib = ctypes.CDLL(path)
+            if hasattr(lib, "scipy_dgetrf_64_") and hasattr(lib, "scipy_dgetrs_64_"):
+                ptr = ctypes.c_void_p
+                getrf = ctypes.CFUNCTYPE(None, *[ptr] * 6)(ctypes.cast(lib.scipy_dgetrf_64_, ptr).value)
+                getrs = ctypes.CFUNCTYPE(None, *[ptr] * 9)(ctypes.cast(lib.scipy_dgetrs_64_, ptr).value)
+                _LAPACK = (getrf, getrs)
+                break
+    return _LAPACK
+
+
+class Factored:
+    """The LU factors (LAPACK's ``dgetrf``, in numpy's library) of a stack of 6 x 6 matrices, for ``solve``:
+    ``np.linalg.solve(A, b)`` is ``dgesv``, which is ``dgetrf`` then ``dgetrs`` (OpenBLAS, for matrices this
+    small), so the factors made once per set give each method's solve bit for bit at a third of the cost."""
+
+    def __init__(self, A: np.ndarray) -> None:
+        getrf, _ = _lapack()
+        n = len(A)
+        self.LU = np.empty((n, 6, 6))
+        self.ipiv = np.zeros((n, 6), dtype=np.int64)
+        self.info = np.zeros(n, dtype=np.int64)
+        self.dims = np.array([6], dtype=np.int64)
+        _compile()["factor_rows"](getrf, n, A, self.LU, self.dims.ctypes.data, self.LU.ctypes.data,
+                                  self.LU.strides[0], self.ipiv.ctypes.data, self.ipiv.strides[0],
+                                  self.info.ctypes.data, self.info.strides[0])
+        self.ok = bool((self.info == 0).all())  # else numpy's solve raises, as it would have
+        for a in (self.LU, self.ipiv):
+            a.setflags(write=False)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``np.linalg.solve(A, b[..., None])[..., 0]`` for b (n, 6)."""
+        _, getrs = _lapack()
+        n = len(b)
+        x = np.array(b, dtype=float, order="C")
+        info = np.zeros(n, dtype=np.int64)
+        trans, one = np.frombuffer(b"N", dtype=np.uint8), np.array([1], dtype=np.int64)
+        _compile()["solve_rows"](getrs, n, trans.ctypes.data, self.dims.ctypes.data, one.ctypes.data,
+                                 self.LU.ctypes.data, self.LU.strides[0], self.ipiv.ctypes.data,
+                                 self.ipiv.strides[0], x.ctypes.data, x.strides[0], info.ctypes.data,
+                                 info.strides[0])
+        return x
+
+
+def factored(A: np.ndarray) -> Factored | None:
+    """``Factored(A)`` for a C-contiguous (n, 6, 6) float64 stack where numpy's LAPACK is found and every
+    factorisation succeeds; else None (numpy's solve serves)."""
+    if _lapack() is None or not fits(A) or A.shape[1:] != (6, 6) or not len(A):
+        return None
+    out = Factored(A)
+    return out if out.ok else None
+
+
+def self_test(evaluate) -> str:
+    """'' when ``evaluate`` (``metrics.evaluate_arrays``) grades a test piece with the compiled passes
+    (``compiled=True``) as with numpy's (``compiled=False``), every column bit for bit, else what differs. The
+    answers include exact zeros of both signs, infinities, NaN, huge values and products that overflow."""
+    from ldbench import problems
+    from ldbench.methods.base import BatchSolution
+
+    pset = problems.get_slice("random", 0, 96, size=96)
+    Lt = np.swapaxes(pset.L, 1, 2)
+    f = (Lt @ np.linalg.solve(pset.L @ Lt, pset.Y[..., None]))[..., 0]  # answers of L f = Y (the least norm)
+    rng = np.random.default_rng(7)
+    f[::7] = np.round(f[::7])              # exact zeros, and ties of the products
+    f[1::9] *= -0.0                        # negative zeros
+    f[2::11, rng.integers(0, 12)] = np.inf
+    f[3::13, rng.integers(0, 12)] = np.nan
+    f[4::17] *= 1e200
+    f[5::19] = -f[5::19, ::-1]
+    f[6] = 0.0
+    sol = BatchSolution(np.ascontiguousarray(f), np.array(["solved"] * len(pset), dtype=object))
+    with np.errstate(all="ignore"):  # the overflows are meant
+        want = evaluate(pset, sol, compiled=False)
+        got = evaluate(pset, sol, compiled=True)
+    for column, a in want.items():
+        b = got[column]
+        if a.dtype.kind == "f":
+            nan = np.isnan(a)
+            same = (nan == np.isnan(b)).all() and (a[~nan].view(np.uint64) == b[~nan].view(np.uint64)).all()
+        else:
+            same = (a == b).all()
+        if not same:
+            return f"column {column} differs from numpy's on the test piece"
+    return ""

@@ -90,10 +90,36 @@ def motion_part(pset: problems.ProblemSet, f) -> np.ndarray:
         raise ValueError(f"f: shape {f.shape}; the rule is ({len(pset)}, 12), one answer per instance")
     if not len(pset):
         return np.zeros((0, 12))
-    G, GM, As, scale = set_parts.part(pset, "motion", lambda: _motion_parts(pset))
+    G, GM, As, scale = _motion(pset)
     b = np.einsum("nij,nj->ni", G, f) * scale
     lam = np.linalg.solve(As, b[..., None])[..., 0] * scale
     return np.einsum("nji,nj->ni", GM, lam)
+
+
+def _motion(pset: problems.ProblemSet) -> tuple[np.ndarray, ...]:
+    return set_parts.part(pset, "motion", lambda: _motion_parts(pset))
+
+
+def _motion_factors(pset: problems.ProblemSet):
+    """The LU factors of the equilibrated ``G M* G^T`` (``grade_kernels.factored``; None: numpy's solve)."""
+    return set_parts.part(pset, "motion_factors", lambda: grade_kernels.factored(_motion(pset)[2]))
+
+
+def _half_grasp_line(pset: problems.ProblemSet) -> np.ndarray:
+    return set_parts.part(pset, "half_grasp_line", lambda: (pset.r1 - pset.r2) / 2.0)
+
+
+def _grasp(pset: problems.ProblemSet) -> tuple[np.ndarray, np.ndarray]:
+    return set_parts.part(pset, "grasp_line", lambda: _grasp_line(pset))
+
+
+def instance_parts(pset: problems.ProblemSet, factors: bool = False) -> tuple:
+    """What the internal-loading columns need of the instances alone (kept per set): ``_motion_parts``, half the
+    grasp line, the link frame, and the grasp line's direction with whether the grasps are apart; with
+    ``factors``, the LU factors of the compiled passes too (``_motion_factors``)."""
+    if factors:
+        _motion_factors(pset)
+    return _motion(pset), _half_grasp_line(pset), _link_frame(pset), _grasp(pset)
 
 
 def _motion_parts(pset: problems.ProblemSet) -> tuple[np.ndarray, ...]:
@@ -166,7 +192,7 @@ def virtual_link_loads(pset: problems.ProblemSet, f_internal) -> np.ndarray:
     ``l = ((F2 - F1) / 2, (n2 + (d/2) x F2 - n1 + (d/2) x F1) / 2)`` (both arms' wrenches moved to the midpoint;
     equal halves when ``L f_internal = 0``, so ``B c = f_internal`` exactly there) in the link frame."""
     f = np.asarray(f_internal, dtype=float)
-    half = set_parts.part(pset, "half_grasp_line", lambda: (pset.r1 - pset.r2) / 2.0)
+    half = _half_grasp_line(pset)
     F1, n1, F2, n2 = f[:, 0:3], f[:, 3:6], f[:, 6:9], f[:, 9:12]
     l_F = (F2 - F1) / 2.0
     l_n = (n2 + np.cross(half, F2) - n1 + np.cross(half, F1)) / 2.0
@@ -179,12 +205,11 @@ def _internal_columns(pset: problems.ProblemSet, f: np.ndarray, w1: np.ndarray, 
     """The columns ``INTERNAL_COLUMNS`` for answers f in SI; w_i = L_i f_i (n, 6). ``compiled``: the per-row
     passes of ``grade_kernels`` (the same bits), where the operands' layout allows."""
     if compiled and len(pset):
-        G, GM, As, scale = set_parts.part(pset, "motion", lambda: _motion_parts(pset))
-        half = set_parts.part(pset, "half_grasp_line", lambda: (pset.r1 - pset.r2) / 2.0)
-        frame = _link_frame(pset)
-        u, apart = set_parts.part(pset, "grasp_line", lambda: _grasp_line(pset))
+        (G, GM, As, scale), half, frame, (u, apart) = instance_parts(pset)
         if grade_kernels.fits(f, w1, w2, G, GM, scale, half, frame, u):
-            lam = np.linalg.solve(As, grade_kernels.motion_rhs(G, f, scale)[..., None])[..., 0]
+            rhs = grade_kernels.motion_rhs(G, f, scale)
+            lu = _motion_factors(pset)
+            lam = lu.solve(rhs) if lu is not None else np.linalg.solve(As, rhs[..., None])[..., 0]
             columns = grade_kernels.internal_rows(f, lam, scale, GM, half, frame, u, apart, w1, w2)
             return {name: columns[:, k].copy() for k, name in enumerate(INTERNAL_COLUMNS)}
     out: dict[str, np.ndarray] = {}
@@ -200,7 +225,7 @@ def _internal_columns(pset: problems.ProblemSet, f: np.ndarray, w1: np.ndarray, 
     out["vl_shear"] = row_norm(c, 1, 3)
     out["vl_torsion"] = np.abs(c[:, 3])
     out["vl_bending"] = row_norm(c, 4, 6)
-    u, apart = set_parts.part(pset, "grasp_line", lambda: _grasp_line(pset))
+    u, apart = _grasp(pset)
     with np.errstate(invalid="ignore"):
         squeeze = np.einsum("ni,ni->n", f[:, 0:3] - f[:, 6:9], u) / 2.0
     out["squeeze"] = np.where(apart, squeeze, np.nan)

@@ -77,7 +77,8 @@ from ldbench.problems.sets import units as units_set
 
 from . import contact_metrics, grade_kernels, set_parts
 from .internal_loading import (EQUAL_SHARE, INTERNAL_COLUMNS, SQUEEZE_MIN_DISTANCE, _internal_columns,  # noqa: F401
-                               internal_loading, internal_part, motion_part, virtual_link_basis, virtual_link_frame,
+                               instance_parts as internal_loading_parts, internal_loading, internal_part,
+                               motion_part, virtual_link_basis, virtual_link_frame,
                                virtual_link_loads, virtual_mass_share, virtual_masses)
 
 FORCE = np.array([0, 1, 2, 6, 7, 8])
@@ -237,7 +238,7 @@ def _joint_metrics(pset: problems.ProblemSet, f: np.ndarray) -> tuple[np.ndarray
     ratio = np.full(n, np.nan)
     effort = np.full(n, np.nan)
     ok = np.ones(n, dtype=bool)
-    for idx, dofs in set_parts.part(pset, "arm_groups", lambda: set_parts.arm_groups(pset)):
+    for idx, dofs in _arm_groups(pset):
         if dofs is None:
             continue
         sub = pset if len(idx) == n else pset[idx]
@@ -292,6 +293,56 @@ def _utilisation_parts(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray
             (np.isfinite(lower) | np.isfinite(upper)).any(axis=1))
 
 
+# --- what grading needs of a set's instances alone, computed on first use and kept (set_parts) ----------------
+
+def _length_unit(pset: problems.ProblemSet):
+    return set_parts.part(pset, "length_units", lambda: units_set.length_units(pset))
+
+
+def _in_si(pset: problems.ProblemSet) -> problems.ProblemSet:
+    return set_parts.part(pset, "si", lambda: units_set.in_si(pset))
+
+
+def _residual_floor(pset: problems.ProblemSet) -> tuple[np.ndarray, np.ndarray]:
+    Y = pset.Y
+    return set_parts.part(pset, "residual_floor", lambda: (
+        np.maximum(1.0, _inf_norm(Y[:, :3])), np.maximum(1.0, _inf_norm(Y[:, 3:]))))
+
+
+def _bounds(pset: problems.ProblemSet) -> tuple:
+    lower, upper = pset.lower, pset.upper
+    return set_parts.part(pset, "box", lambda: (_box_bounds(lower, upper), _utilisation_parts(lower, upper)))
+
+
+def _limited_joints(pset: problems.ProblemSet) -> np.ndarray:
+    return set_parts.part(pset, "limited_joints", lambda: set_parts.limited_joints(pset))
+
+
+def _share(pset: problems.ProblemSet) -> tuple[np.ndarray, np.ndarray]:
+    return set_parts.part(pset, "share", lambda: _share_parts(pset.Y))
+
+
+def _has_limits_of(pset: problems.ProblemSet) -> np.ndarray:
+    return set_parts.part(pset, "has_limits", lambda: _has_limits(pset, _limited_joints(pset)))
+
+
+def _arm_groups(pset: problems.ProblemSet) -> tuple:
+    return set_parts.part(pset, "arm_groups", lambda: set_parts.arm_groups(pset))
+
+
+def instance_parts(pset: problems.ProblemSet) -> None:
+    """Compute now, and keep for the set's methods, everything ``evaluate_arrays`` needs of the instances of
+    ``pset`` alone (its ``L1, L2, Y``, the bounds' masks and tolerances, the internal-loading geometry, ...),
+    which it would otherwise compute for the first method it grades on the set: the same arrays."""
+    if not len(pset):
+        return
+    if _length_unit(pset) is not None:
+        pset = _in_si(pset)
+    pset.L1, pset.L2, pset.Y  # noqa: B018 - the derived quantities, computed once
+    _residual_floor(pset), _bounds(pset), _share(pset), _has_limits_of(pset), _arm_groups(pset)
+    internal_loading_parts(pset, factors=kernels_ready())
+
+
 def evaluate(pset: problems.ProblemSet, solutions: BatchSolution | Sequence[Solution], reference: Any = None,
              method: Any = None) -> pd.DataFrame:
     """Every metric column of DESIGN section 5 for the answers ``solutions`` to the instances of ``pset``.
@@ -324,17 +375,16 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
 
     # Instances written in another length unit (the `units` set) are graded in SI, so that every column is
     # in N and N·m and the residual's floor max(1, |Y|) means 1 N / 1 N·m on every instance.
-    length_unit = set_parts.part(pset, "length_units", lambda: units_set.length_units(pset))
+    length_unit = _length_unit(pset)
     if length_unit is not None:
-        pset, f = set_parts.part(pset, "si", lambda: units_set.in_si(pset)), units_set.to_si(f, length_unit)
+        pset, f = _in_si(pset), units_set.to_si(f, length_unit)
         if reference is not None:
             ref = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
             reference = dataclasses.replace(ref, f=units_set.to_si(ref.f, length_unit),
                                             pyramid_f=None if ref.pyramid_f is None else units_set.to_si(ref.pyramid_f, length_unit))
 
     L1, L2, Y = pset.L1, pset.L2, pset.Y
-    floor_force, floor_torque = set_parts.part(pset, "residual_floor", lambda: (
-        np.maximum(1.0, _inf_norm(Y[:, :3])), np.maximum(1.0, _inf_norm(Y[:, 3:]))))
+    floor_force, floor_torque = _residual_floor(pset)
     if compiled is None:
         compiled = kernels_ready()
     compiled = compiled and grade_kernels.fits(L1, L2, Y, f, pset.weights)
@@ -349,10 +399,10 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     out["residual"] = np.maximum(out["res_force"] / floor_force, out["res_torque"] / floor_torque)
 
     lower, upper = pset.lower, pset.upper
-    bounds = set_parts.part(pset, "box", lambda: (_box_bounds(lower, upper), _utilisation_parts(lower, upper)))
+    bounds = _bounds(pset)
     out["viol_force"], box_force_ok, out["viol_torque"], box_torque_ok = _boxes(f, lower, upper, bounds[0])
     out["viol_joint"], out["tau_ratio"], out["tau_effort"], joint_ok = _joint_metrics(pset, f)
-    limited_joints = set_parts.part(pset, "limited_joints", lambda: set_parts.limited_joints(pset))
+    limited_joints = _limited_joints(pset)
     finite = _row_all(np.isfinite(f))
     out["utilisation"] = np.fmax(_box_utilisation(f, lower, upper, bounds[1], finite),
                                  np.where(limited_joints, out["tau_ratio"], np.nan))
@@ -363,7 +413,7 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
     out["within_limits"] = box_ok & joint_ok & contact_ok & finite
 
     out.update(_internal_columns(pset, f, w1, w2, compiled))
-    yf2, shared = set_parts.part(pset, "share", lambda: _share_parts(Y))
+    yf2, shared = _share(pset)
     if compiled:
         out["cost"], out["share1"] = grade_kernels.cost_share(pset.weights, f, w1, Y, yf2, shared)
     else:
@@ -372,7 +422,7 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
         out["share1"] = np.where(shared, share, np.nan)
         out["cost"] = 0.5 * np.einsum("ni,ni->n", pset.weights, f * f)
 
-    has_limits = set_parts.part(pset, "has_limits", lambda: _has_limits(pset, limited_joints))
+    has_limits = _has_limits_of(pset)
     out["grip_ratio"] = out["normal_excess"] = np.full(n, np.nan)
     if reference is not None:
         exact = reference if isinstance(reference, ReferenceArrays) else ReferenceArrays.of(reference)
@@ -413,34 +463,9 @@ def evaluate_arrays(pset: problems.ProblemSet, solutions: BatchSolution | Sequen
 
 
 def kernels_self_test() -> str:
-    """'' when grading a test piece with the compiled passes of ``grade_kernels`` gives every column of grading
-    with numpy's passes bit for bit, else what differs. The answers include exact zeros of both signs,
-    infinities, NaN, huge values and products that overflow."""
-    pset = problems.get_slice("random", 0, 96, size=96)
-    Lt = np.swapaxes(pset.L, 1, 2)
-    f = (Lt @ np.linalg.solve(pset.L @ Lt, pset.Y[..., None]))[..., 0]  # answers of L f = Y (the least norm)
-    rng = np.random.default_rng(7)
-    f[::7] = np.round(f[::7])              # exact zeros, and ties of the products
-    f[1::9] *= -0.0                        # negative zeros
-    f[2::11, rng.integers(0, 12)] = np.inf
-    f[3::13, rng.integers(0, 12)] = np.nan
-    f[4::17] *= 1e200
-    f[5::19] = -f[5::19, ::-1]
-    f[6] = 0.0
-    sol = BatchSolution(np.ascontiguousarray(f), np.array(["solved"] * len(pset), dtype=object))
-    with np.errstate(all="ignore"):  # the overflows are meant
-        want = evaluate_arrays(pset, sol, compiled=False)
-        got = evaluate_arrays(pset, sol, compiled=True)
-    for column, a in want.items():
-        b = got[column]
-        nan = np.isnan(a) if a.dtype.kind == "f" else np.zeros(len(a), dtype=bool)
-        if a.dtype.kind == "f":
-            same = (nan == np.isnan(b)).all() and (a[~nan].view(np.uint64) == b[~nan].view(np.uint64)).all()
-        else:
-            same = (a == b).all()
-        if not same:
-            return f"column {column} differs from numpy's on the test piece"
-    return ""
+    """'' when the compiled passes of ``grade_kernels`` grade its test piece as numpy's passes do, bit for bit
+    (``grade_kernels.self_test``), else what differs."""
+    return grade_kernels.self_test(evaluate_arrays)
 
 
 @functools.lru_cache(maxsize=1)

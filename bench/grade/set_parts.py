@@ -20,6 +20,7 @@ from collections import OrderedDict
 from typing import Any, Callable
 
 import numpy as np
+import pyarrow as pa
 
 from ldbench import problems
 
@@ -78,9 +79,10 @@ def clear() -> None:
         _CACHE.clear()
 
 
-def labels(pset: problems.ProblemSet) -> tuple[np.ndarray, np.ndarray]:
-    """The names and families of the instances as object arrays (the rows' text columns), kept per set."""
-    return part(pset, "labels", lambda: (pset.names.astype(object), pset.families.astype(object)))
+def labels(pset: problems.ProblemSet) -> tuple[pa.Array, pa.Array]:
+    """The names and families of the instances as arrow text arrays (the rows' text columns), kept per set."""
+    return part(pset, "labels", lambda: (pa.array(pset.names.astype(object), type=pa.string()),
+                                         pa.array(pset.families.astype(object), type=pa.string())))
 
 
 def arm_groups(pset: problems.ProblemSet) -> tuple[tuple[np.ndarray, tuple[int, int] | None], ...]:

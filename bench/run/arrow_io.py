@@ -13,9 +13,17 @@ def arrow_schema(columns: dict[str, str]) -> pa.Schema:
     return pa.schema([(name, _ARROW[kind]) for name, kind in columns.items()])
 
 
+def repeated_text(value: str, n: int) -> pa.Array:
+    """A text column holding ``value`` n times (the set, the method, its key of a piece)."""
+    return pa.repeat(pa.scalar(value, type=pa.string()), n)
+
+
 def text_array(values, n: int) -> pa.Array:
     """A text column; one value repeated (the set, the method, its key of a piece) is repeated in arrow,
-    several times faster than converting the same Python string n times."""
+    several times faster than converting the same Python string n times; an arrow text array is taken as
+    it is."""
+    if isinstance(values, pa.Array) and values.type == pa.string() and len(values) == n:
+        return values
     if n and isinstance(values, np.ndarray) and values.dtype == object:
         first = values[0]
         if type(first) is str and (values == first).all():

@@ -13,7 +13,10 @@ def runs_are_names(pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
     """Whether the runs start exactly where an instance's name changes and no name comes back later."""
     names = pset.names
     changes = np.flatnonzero(names[1:] != names[:-1]) + 1
-    starts = np.fromiter((run[0] for run in runs), dtype=np.intp, count=len(runs))
+    if isinstance(runs, np.ndarray) and runs.ndim == 2 and runs.shape[1] == 1:  # a piece built from a recipe
+        starts = runs[:, 0]
+    else:
+        starts = np.fromiter((run[0] for run in runs), dtype=np.intp, count=len(runs))
     return (len(starts) == len(changes) + 1 and starts[0] == 0 and np.array_equal(starts[1:], changes)
             and len(set(names.tolist())) == len(starts))
 

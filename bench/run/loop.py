@@ -376,7 +376,8 @@ def _run(config: RunConfig, path: Path, resume: bool, kind: str, jobs: int | Non
     info["work_seconds"] = {kind: {name: {k: round(v, 4) for k, v in per.items()} for name, per in sets.items()}
                             for kind, sets in work_seconds.items()}
     # the accuracy phase's worker-seconds by part: building pieces (build, reference), in the method's calls
-    # (method), the whole task (task); the rest of a task is the harness
+    # (method), the grading copy of a piece and its instances' parts (grading_copy, once per piece), the whole
+    # task (task); the rest of a task is the harness
     info["work_parts"] = {name: {k: {part: round(v, 4) for part, v in parts.items()} for k, parts in per.items()}
                           for name, per in work_parts.items()}
     info["finished"] = results.now()

@@ -469,8 +469,8 @@ _BUILT = BoundedCache(4, 32 * 2**20, len)  # built payloads (pickled), at most 3
 
 
 def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
-    """The payload with its instances, and the seconds spent building it here (``build``, ``reference``;
-    empty where nothing was built): a recipe (``Payload.recipe``, ``Task.recipe``) is built once per worker
+    """The payload with its instances, and the seconds spent building it here (``build``: the instances and
+    the payload's pickle, ``reference``; empty where nothing was built): a recipe (``Payload.recipe``, ``Task.recipe``) is built once per worker
     for every method of the piece: the instances with ``SliceRecipe.build`` (bit-identical to the same
     instances of the whole set) and their reference with ``reference.compute_reference``."""
     if not task.recipe:
@@ -488,4 +488,5 @@ def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
     built = pickle.dumps(Payload(pset, np.arange(recipe.start, recipe.stop), np.arange(len(recipe)).reshape(-1, 1), ref),
                          protocol=pickle.HIGHEST_PROTOCOL)
     _BUILT[key] = built
-    return built, {"build": t1 - t0, "reference": t2 - t1}
+    # the pickle, from which each method's copy and the grading copy are made, is part of building the piece
+    return built, {"build": (t1 - t0) + (time.perf_counter() - t2), "reference": t2 - t1}

@@ -23,12 +23,13 @@ import pickle
 import time
 import warnings
 import numpy as np
+import pyarrow as pa
 
 from ldbench import methods, problems
 from ldbench.bench.grade import invariance, metrics, set_parts
 from ldbench.methods import BatchSolution, Method, Solution
 
-from . import batch_checks, results, timing
+from . import arrow_io, batch_checks, results, timing
 from .fingerprint import Watch, describe, fingerprint, set_changes, set_fingerprint
 from .guard import Guard, Limits, memory_cap
 from .plan import DIED, Blob, BoundedCache, Streak, Task, TaskResult, TimingPayload, built_payload
@@ -76,16 +77,20 @@ class _Prints(dict):
 
 def _grading_copy(task: Task, blob: bytes):
     """The payload unpickled for grading alone (no method ever gets a reference to it), with the fingerprints
-    of its instances taken (on demand) from it, which nothing else touches; kept for the other methods of the
-    set."""
+    of its instances taken (on demand) from it, which nothing else touches, and what grading needs of its
+    instances alone computed (``metrics.instance_parts``, the rows' labels); kept for the other methods of the
+    set. Returns it and the seconds it took (0.0 when it was kept already)."""
     key = (task.token, task.payload)
     entry = _GRADING.get(key)
-    if entry is None:
-        payload = pickle.loads(blob)
-        payload.pset.share_derived()
-        entry = payload, _Prints(payload.pset)
-        _GRADING[key] = entry
-    return entry
+    if entry is not None:
+        return entry, 0.0
+    t0 = time.perf_counter()
+    payload = pickle.loads(blob)
+    payload.pset.share_derived()
+    metrics.instance_parts(payload.pset)
+    set_parts.labels(payload.pset)
+    entry = _GRADING[key] = payload, _Prints(payload.pset)
+    return entry, time.perf_counter() - t0
 
 
 def _contract(sol) -> tuple[Solution | None, tuple[str, str] | None]:
@@ -246,15 +251,14 @@ def solve_runs(method: Method, pset: problems.ProblemSet, runs: list[np.ndarray]
 def rows_columns(pset: problems.ProblemSet, indices: np.ndarray, method: Method, hash_: str, sol: BatchSolution,
                  reference: metrics.ReferenceArrays | None) -> dict[str, np.ndarray]:
     """The solutions.parquet rows of one method on ``pset`` (instances ``indices`` of the whole set), as
-    columns (numpy arrays; the timing columns are joined at the end of the run)."""
+    columns (numpy arrays, and arrow arrays for the text that repeats or belongs to the set; the timing
+    columns are joined at the end of the run)."""
     n = len(pset)
 
-    def same(value) -> np.ndarray:
-        out = np.empty(n, dtype=object)
-        out[:] = value
-        return out
+    def same(value: str) -> pa.Array:
+        return arrow_io.repeated_text(value, n)
 
-    columns: dict[str, np.ndarray] = {
+    columns: dict[str, np.ndarray | pa.Array] = {
         "set": same(pset.name), "instance": np.asarray(indices, dtype=np.int64),
         "name": set_parts.labels(pset)[0], "family": set_parts.labels(pset)[1],
         "sweep": np.asarray(pset.sweep, dtype=float), "t": np.asarray(pset.t, dtype=float),
@@ -314,7 +318,9 @@ def _keep_warnings(result: TaskResult, caught: list) -> None:
 
 def _solve_task(task: Task, blob: bytes, method: Method, limits: Limits, g: Guard, report) -> TaskResult:
     blob, parts = built_payload(task, blob)
-    graded, prints = _grading_copy(task, blob)
+    (graded, prints), seconds = _grading_copy(task, blob)
+    if seconds:  # once per piece, whatever the number of methods graded on it
+        parts["grading_copy"] = seconds
     payload = pickle.loads(blob)  # the method's own copy
     payload.pset.share_derived()
     todo = np.asarray(task.todo)
