@@ -122,11 +122,11 @@ def test_a_batch_that_misbehaves_falls_back_to_per_call_rows(tmp_path, plugin, m
     ([[0], [1], [2]], [], []),
 ])
 def test_the_runs_solved_again_are_those_holding_an_unsolved_instance(runs, marked, want):
-    from ldbench.bench.run import worker
+    from ldbench.bench.run import batch_checks
 
     runs = [np.array(r) for r in runs]
     n = sum(len(r) for r in runs)
     mask = np.zeros(n, dtype=bool)
     mask[marked] = True
-    got = worker._runs_holding(runs, mask)
+    got = batch_checks.runs_holding(runs, mask)
     assert [r.tolist() for r in got] == want

@@ -129,6 +129,54 @@ def _cost_share(weights, f, w1, Y, yf2, shared, cost, share):  # pragma: no cove
         share[n] = _dot(w1[n], Y[n], 3) / yf2[n] if shared[n] else np.nan
 
 
+def _residual_rows(w, L, Y, lower, upper, f, candidate_tol, finite, primal, up_slack, lo_slack, unit_up, unit_lo,
+                   grad, cand_up, cand_lo, fw):  # pragma: no cover - compiled
+    """``reference_batch._residuals`` where the rows are the 12 bounds (G = I), per instance."""
+    tiny = 2.2250738585072014e-308
+    f0, absf, aL, r, size = np.empty(12), np.empty(12), np.empty(12), np.empty(6), np.empty(6)
+    for n in range(f.shape[0]):
+        fin = True
+        for k in range(12):
+            fin = fin and np.isfinite(f[n, k])
+        for k in range(12):
+            f0[k] = f[n, k] if fin else 0.0
+            absf[k] = abs(f0[k])
+        finite[n] = fin
+        for q in range(6):
+            r[q] = abs(_dot(L[n, q], f0, 12) - Y[n, q])
+            for k in range(12):
+                aL[k] = abs(L[n, q, k])
+            size[q] = _nan_max(abs(Y[n, q]), _dot(aL, absf, 12))
+        rf = max(r[0], r[1], r[2]) / max(max(size[0], size[1], size[2]), tiny)
+        rt = max(r[3], r[4], r[5]) / max(max(size[3], size[4], size[5]), tiny)
+        top = absf[0]
+        for k in range(1, 12):
+            top = max(top, absf[k])
+        worst = 0.0
+        for k in range(12):
+            row_size = max(absf[k], top)
+            up_slack[n, k] = upper[n, k] - f0[k]
+            lo_slack[n, k] = f0[k] - lower[n, k]
+            unit_up[n, k] = max(max(row_size, abs(upper[n, k]) if np.isfinite(upper[n, k]) else 0.0), tiny)
+            unit_lo[n, k] = max(max(row_size, abs(lower[n, k]) if np.isfinite(lower[n, k]) else 0.0), tiny)
+            worst = max(worst, max(max(-up_slack[n, k] / unit_up[n, k], -lo_slack[n, k] / unit_lo[n, k]), 0.0))
+            grad[n, k] = w[n, k] * f0[k]
+            cand_up[n, k] = up_slack[n, k] <= candidate_tol * unit_up[n, k]
+            cand_lo[n, k] = lo_slack[n, k] <= candidate_tol * unit_lo[n, k]
+        primal[n] = max(max(rf, rt), worst)
+        fw[n] = _dot(f0, grad[n], 12)
+
+
+def residual_rows(w, L, Y, lower, upper, f, candidate_tol: float) -> tuple:
+    """``_residual_rows``' outputs, in the order of its arguments."""
+    n = len(f)
+    out = (np.empty(n, dtype=bool), np.empty(n), np.empty((n, 12)), np.empty((n, 12)), np.empty((n, 12)),
+           np.empty((n, 12)), np.empty((n, 12)), np.empty((n, 12), dtype=bool), np.empty((n, 12), dtype=bool),
+           np.empty(n))
+    _compile()["residual_rows"](w, L, Y, lower, upper, f, candidate_tol, *out)
+    return out
+
+
 def _factor_rows(getrf, n, A, LU, dims, lu0, lus, piv0, pivs, info0, infos):  # pragma: no cover - compiled
     """LAPACK's ``dgetrf`` of each ``A[k]`` (6 x 6), copied column by column into ``LU[k]`` as numpy's solve
     copies it for LAPACK."""
@@ -156,7 +204,8 @@ def _compile():
         _dot, _nan_max = inline(_dot), inline(_nan_max)
         _KERNELS = {name: jit(fn) for name, fn in (("wrench_rows", _wrench_rows), ("motion_rhs", _motion_rhs),
                                                    ("internal_rows", _internal_rows), ("cost_share", _cost_share),
-                                                   ("factor_rows", _factor_rows), ("solve_rows", _solve_rows))}
+                                                   ("factor_rows", _factor_rows), ("solve_rows", _solve_rows),
+                                                   ("residual_rows", _residual_rows))}
     return _KERNELS
 
 

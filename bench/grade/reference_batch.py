@@ -20,11 +20,13 @@ one the per-instance code gives; tests/test_reference_batch.py checks it on ever
 
 from __future__ import annotations
 
+import functools
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import native_qp
+from . import grade_kernels, native_qp
 from .certificate import (
     ACTIVE_TOL, CANDIDATE_TOL, COMPLEMENTARITY_TOL, PRIMAL_TOL, STATIONARITY_TOL, Rows,
     solve_phase_one,
@@ -213,6 +215,7 @@ _MULTIPLIERS = None
 def warm_up() -> None:
     """Load (or compile) the compiled parts: the solvers' loops and ``_multipliers_one``."""
     native_qp.warm_up()
+    residuals_ready()
     empty = np.zeros((0, 12))
     _multipliers()(np.zeros((0, 6, 12)), np.zeros((0, 12, 12)), empty, empty.astype(bool), empty.astype(bool),
                    empty, empty, np.zeros(0))
@@ -228,9 +231,16 @@ def _multipliers():
     return _MULTIPLIERS
 
 
-def _residuals(w, L, Y, rows: StackedRows, f: np.ndarray) -> dict[str, np.ndarray]:
+def _residuals(w, L, Y, rows: StackedRows, f: np.ndarray, compiled: bool | None = None) -> dict[str, np.ndarray]:
     """The parts of ``kkt_batch`` that need no multipliers: the primal residual, slacks, units, the rows
-    near a limit, the gradient ``W f``."""
+    near a limit, the gradient ``W f``. ``compiled``: by ``grade_kernels.residual_rows`` (numpy's operations
+    in numpy's order, the same numbers; default: where the rows are the bounds alone and it passed its
+    self-test) or by numpy."""
+    if compiled is None:
+        compiled = rows.n_joint == 0 and rows.G.shape[1] == 12 and residuals_ready()
+    if compiled and grade_kernels.fits(w, L, Y, rows.lower, rows.upper, f):
+        keys = ("finite", "primal", "up_slack", "lo_slack", "unit_up", "unit_lo", "grad", "cand_up", "cand_lo", "fw")
+        return dict(zip(keys, grade_kernels.residual_rows(w, L, Y, rows.lower, rows.upper, f, CANDIDATE_TOL)))
     G = rows.G
     finite = np.isfinite(f).all(axis=1)
     f = np.where(finite[:, None], f, 0.0)
@@ -255,6 +265,46 @@ def _residuals(w, L, Y, rows: StackedRows, f: np.ndarray) -> dict[str, np.ndarra
             "up_slack": up_slack, "lo_slack": lo_slack, "unit_up": unit_up, "unit_lo": unit_lo, "grad": grad,
             "cand_up": up_slack <= CANDIDATE_TOL * unit_up, "cand_lo": lo_slack <= CANDIDATE_TOL * unit_lo,
             "fw": np.einsum("ni,ni->n", f, grad)}
+
+
+def _residuals_self_test() -> str:
+    """'' when ``_residuals`` compiled gives numpy's numbers on drawn instances (answers inside, on and beyond
+    the bounds, infinite bounds, a non-finite answer), else what differs. A zero of the primal residual may
+    differ in its sign alone, which no comparison sees."""
+    rng = np.random.default_rng(11)
+    n = 64
+    w = rng.uniform(0.5, 2.0, (n, 12))
+    L = rng.standard_normal((n, 6, 12))
+    f = rng.standard_normal((n, 12))
+    Y = np.einsum("nij,nj->ni", L, f) + np.where(rng.uniform(size=(n, 6)) < 0.5, 0.0, 1e-9)
+    lower, upper = f - rng.uniform(0, 1, (n, 12)), f + rng.uniform(0, 1, (n, 12))
+    upper[::5] = f[::5]
+    lower[1::7, :3] = -np.inf
+    upper[2::9, 6:] = np.inf
+    lower[3::11] = f[3::11] + 0.1
+    f[4, 3] = np.nan
+    f[5] = 0.0
+    rows = StackedRows(np.ascontiguousarray(np.broadcast_to(np.eye(12), (n, 12, 12))), lower, upper, 0)
+    want, got = _residuals(w, L, Y, rows, f, compiled=False), _residuals(w, L, Y, rows, f, compiled=True)
+    for key, a in want.items():
+        b = got[key]
+        if a.shape != b.shape or a.dtype != b.dtype or not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+            return f"{key} differs from numpy's"
+        if key != "primal" and a.dtype.kind == "f" and not (a.view(np.uint64) == b.view(np.uint64)).all():
+            return f"{key} differs from numpy's in its bits"
+    return ""
+
+
+@functools.lru_cache(maxsize=1)
+def residuals_ready() -> bool:
+    """Whether ``_residuals`` runs compiled (``_residuals_self_test`` passes); never raises."""
+    try:
+        why = _residuals_self_test()
+    except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot compile: numpy serves
+        why = f"{type(exc).__name__}: {exc}"
+    if why:
+        warnings.warn(f"the reference's residuals run in numpy (slower, the same numbers): {why}", stacklevel=2)
+    return not why
 
 
 def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -> tuple[list, np.ndarray, list, np.ndarray]:

@@ -1,5 +1,6 @@
 """The batch path's checks (``worker.solve_batched``): whether a piece's runs are those ``solve_batch``
-makes, whether what it returned keeps the contract, and its iterations as per-call rows record them."""
+makes, whether what it returned keeps the contract, its iterations as per-call rows record them, and which
+runs are to be solved again call by call."""
 
 from __future__ import annotations
 
@@ -19,6 +20,16 @@ def runs_are_names(pset: problems.ProblemSet, runs: list[np.ndarray]) -> bool:
         starts = np.fromiter((run[0] for run in runs), dtype=np.intp, count=len(runs))
     return (len(starts) == len(changes) + 1 and starts[0] == 0 and np.array_equal(starts[1:], changes)
             and len(set(names.tolist())) == len(starts))
+
+
+def runs_holding(runs: list[np.ndarray], marked: np.ndarray) -> list[np.ndarray]:
+    """The runs (in order) that hold a marked position. Where the piece is one run per instance in order (the
+    usual piece of a set without trajectories), those of the marked positions, without a pass over every run."""
+    if len(runs) == len(marked):
+        at = np.flatnonzero(marked).tolist()
+        if all(len(runs[k]) == 1 and runs[k][0] == k for k in at):
+            return [runs[k] for k in at]
+    return [run for run in runs if marked[run].any()]
 
 
 def keeps_contract(sol, n: int) -> bool:

@@ -78,8 +78,9 @@ class _Prints(dict):
 def _grading_copy(task: Task, blob: bytes):
     """The payload unpickled for grading alone (no method ever gets a reference to it), with the fingerprints
     of its instances taken (on demand) from it, which nothing else touches, and what grading needs of its
-    instances alone computed (``metrics.instance_parts``, the rows' labels); kept for the other methods of the
-    set. Returns it and the seconds it took (0.0 when it was kept already)."""
+    instances alone computed (``metrics.instance_parts``, the rows' labels; for a batch method, what the batch
+    path checks of the piece); kept for the other methods of the set. Returns it and the seconds it took (0.0
+    when it was kept already)."""
     key = (task.token, task.payload)
     entry = _GRADING.get(key)
     if entry is not None:
@@ -89,7 +90,11 @@ def _grading_copy(task: Task, blob: bytes):
     payload.pset.share_derived()
     metrics.instance_parts(payload.pset)
     set_parts.labels(payload.pset)
-    entry = _GRADING[key] = payload, _Prints(payload.pset)
+    prints = _Prints(payload.pset)
+    if task.batch and len(payload.pset):  # what the batch path checks of the piece, once for its methods
+        prints.runs_are_names = batch_checks.runs_are_names(payload.pset, payload.runs)
+        prints.whole  # noqa: B018 - the set's fingerprint, taken now
+    entry = _GRADING[key] = payload, prints
     return entry, time.perf_counter() - t0
 
 
@@ -392,7 +397,7 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
     iterations = batch_checks.iterations(sol.info, n)
     unsolved = status != "solved"
     if unsolved.any():
-        again = _runs_holding(runs, unsolved)
+        again = batch_checks.runs_holding(runs, unsolved)
         todo = np.concatenate(again)
         redo, _ = solve_runs(method, pset, again, limits, todo, streak=Streak(), g=g, prints=prints, prepared=True)
         f[todo], eps[todo], iterations[todo] = redo.f[todo], redo.eps[todo], redo.info["iterations"][todo]
@@ -406,16 +411,6 @@ def solve_batched(method: Method, pset: problems.ProblemSet, runs: list[np.ndarr
     out = BatchSolution(f, status, None if np.isnan(eps).all() else eps, message)
     out.info["iterations"] = iterations
     return out, streak
-
-
-def _runs_holding(runs: list[np.ndarray], marked: np.ndarray) -> list[np.ndarray]:
-    """The runs (in order) that hold a marked position. Where the piece is one run per instance in order (the
-    usual piece of a set without trajectories), those of the marked positions, without a pass over every run."""
-    if len(runs) == len(marked):
-        at = np.flatnonzero(marked).tolist()
-        if all(len(runs[k]) == 1 and runs[k][0] == k for k in at):
-            return [runs[k] for k in at]
-    return [run for run in runs if marked[run].any()]
 
 
 class _Guarded:
