@@ -201,3 +201,21 @@ def test_views_are_shared_light_and_cannot_be_changed():
     with pytest.raises(IndexError):
         s[50]
     assert s[-1].name == "random-00049"
+
+
+@pytest.mark.parametrize("name", ["random", "lever-arm", "units", "beam"])
+def test_a_view_of_a_rigid_set_has_the_general_views_fields_in_its_order(name):
+    """``_rigid_view`` (sets without arms and contacts) makes the fields the general view makes, in the same
+    order, of the same types and bits (the fingerprints compare them in order)."""
+    from ldbench.problems import instance
+
+    pset = problems.get_set(name)
+    columns = (pset if pset.columns is not None else ProblemSet.from_arrays(
+        pset.name, pset.to_columns(), pset.options, pset.meta)).columns
+    assert "arms" not in columns and "contacts" not in columns
+    general = {**columns, "contacts": {"contacts_present": np.zeros(len(pset), dtype=bool)}}  # no contact anywhere
+    for i in range(0, len(pset), max(1, len(pset) // 25)):
+        fast, slow = instance.instance_view(columns, i), instance._instance(general, i)
+        assert list(vars(fast)) == list(vars(slow))
+        assert [type(v) for v in vars(fast).values()] == [type(v) for v in vars(slow).values()]
+        assert fingerprint(fast) == fingerprint(slow)

@@ -2,9 +2,9 @@
 labels of one method's rows) on a piece of ``random`` as a worker holds it (made from arrays, unpickled),
 for the answers of ``s-inverse``, ``pinv`` and ``s-inverse-qp``.
 
-- ``test_rows_of_a_piece``: the three methods of a fresh piece, one after the other, as a worker grades
-  them (the parts of grading that depend on the instances alone are computed for the first and kept for
-  the others);
+- ``test_rows_of_a_piece``: the three methods of a fresh piece, one after the other (the parts of grading
+  that depend on the instances alone are computed for the first and kept for the others; a worker computes
+  them with its grading copy, before the first method, ``worker._grading_copy``);
 - ``test_rows_of_one_method``: one method on a piece whose parts are kept already;
 - ``test_metric_columns``: ``metrics.evaluate_arrays`` alone on such a piece, with the compiled per-row passes
   (``grade_kernels``) and with numpy's, side by side (the same columns bit for bit).

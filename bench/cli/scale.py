@@ -11,8 +11,9 @@ Times per instance are the phase's wall time over the set's size (the accuracy p
 row per instance and method). Where the workers build the pieces (``process``, ``dask``), the accuracy
 phase includes building the instances and their reference; ``build in workers`` and ``reference in
 workers`` give the worker-seconds of those parts, summed over the workers; ``grading copy in workers`` the
-worker-seconds of each piece's grading copy and of what grading needs of its instances alone (once per piece,
-shared by every method graded on it); and ``methods' calls`` and ``harness`` split the rest of the workers'
+worker-seconds of each piece's grading copy, of what grading needs of its instances alone and of the batch
+path's checks of the piece (its runs, its fingerprint as a set), once per piece, shared by every method graded
+on it; and ``methods' calls`` and ``harness`` split the rest of the workers'
 seconds per row: inside the methods' own calls, and around them. The machine and its load decide the times:
 compare sizes within one invocation.
 """

@@ -25,6 +25,8 @@ loop to numpy.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 _KERNELS = None
@@ -53,7 +55,7 @@ def _dot(a, b, count):  # pragma: no cover - compiled
 
 
 def _nan_max(x, y):  # pragma: no cover - compiled
-    """``np.maximum`` of two values that are not a +0.0 / -0.0 pair."""
+    """``np.maximum`` of two values that are not a +0.0 / -0.0 pair (of such a pair, the first)."""
     if x != x or y != y:
         return x + y  # a NaN
     return x if x >= y else y
@@ -142,28 +144,31 @@ def _residual_rows(w, L, Y, lower, upper, f, candidate_tol, finite, primal, up_s
             f0[k] = f[n, k] if fin else 0.0
             absf[k] = abs(f0[k])
         finite[n] = fin
-        for q in range(6):
+        for q in range(6):  # L f may overflow: inf - inf is NaN, and every maximum below keeps it, as numpy's
             r[q] = abs(_dot(L[n, q], f0, 12) - Y[n, q])
             for k in range(12):
                 aL[k] = abs(L[n, q, k])
             size[q] = _nan_max(abs(Y[n, q]), _dot(aL, absf, 12))
-        rf = max(r[0], r[1], r[2]) / max(max(size[0], size[1], size[2]), tiny)
-        rt = max(r[3], r[4], r[5]) / max(max(size[3], size[4], size[5]), tiny)
+        rf = _nan_max(_nan_max(r[0], r[1]), r[2]) / _nan_max(_nan_max(_nan_max(size[0], size[1]), size[2]), tiny)
+        rt = _nan_max(_nan_max(r[3], r[4]), r[5]) / _nan_max(_nan_max(_nan_max(size[3], size[4]), size[5]), tiny)
         top = absf[0]
         for k in range(1, 12):
-            top = max(top, absf[k])
+            top = _nan_max(top, absf[k])
         worst = 0.0
         for k in range(12):
-            row_size = max(absf[k], top)
+            row_size = _nan_max(absf[k], top)
             up_slack[n, k] = upper[n, k] - f0[k]
             lo_slack[n, k] = f0[k] - lower[n, k]
-            unit_up[n, k] = max(max(row_size, abs(upper[n, k]) if np.isfinite(upper[n, k]) else 0.0), tiny)
-            unit_lo[n, k] = max(max(row_size, abs(lower[n, k]) if np.isfinite(lower[n, k]) else 0.0), tiny)
-            worst = max(worst, max(max(-up_slack[n, k] / unit_up[n, k], -lo_slack[n, k] / unit_lo[n, k]), 0.0))
+            bound_up = abs(upper[n, k]) if np.isfinite(upper[n, k]) else 0.0
+            bound_lo = abs(lower[n, k]) if np.isfinite(lower[n, k]) else 0.0
+            unit_up[n, k] = _nan_max(_nan_max(row_size, bound_up), tiny)
+            unit_lo[n, k] = _nan_max(_nan_max(row_size, bound_lo), tiny)
+            e = _nan_max(-up_slack[n, k] / unit_up[n, k], -lo_slack[n, k] / unit_lo[n, k])
+            worst = _nan_max(worst, _nan_max(e, 0.0))
             grad[n, k] = w[n, k] * f0[k]
             cand_up[n, k] = up_slack[n, k] <= candidate_tol * unit_up[n, k]
             cand_lo[n, k] = lo_slack[n, k] <= candidate_tol * unit_lo[n, k]
-        primal[n] = max(max(rf, rt), worst)
+        primal[n] = _nan_max(_nan_max(rf, rt), worst)
         fw[n] = _dot(f0, grad[n], 12)
 
 
@@ -193,19 +198,24 @@ def _solve_rows(getrs, n, trans, dims, one, lu0, lus, piv0, pivs, b0, bs, info0,
         getrs(trans, dims, one, lu0 + k * lus, dims, piv0 + k * pivs, b0 + k * bs, dims, info0 + k * infos)
 
 
-def _compile():
-    global _KERNELS
-    if _KERNELS is None:
-        from numba import njit
+_DOT, _NAN_MAX = _dot, _nan_max  # the Python functions, which the compiled kernels inline
+_COMPILING = threading.Lock()      # a Dask worker grades, and builds references, in threads
 
-        jit = njit(cache=True, nogil=True, error_model="numpy")
-        inline = njit(cache=True, nogil=True, error_model="numpy", inline="always")
-        global _dot, _nan_max
-        _dot, _nan_max = inline(_dot), inline(_nan_max)
-        _KERNELS = {name: jit(fn) for name, fn in (("wrench_rows", _wrench_rows), ("motion_rhs", _motion_rhs),
-                                                   ("internal_rows", _internal_rows), ("cost_share", _cost_share),
-                                                   ("factor_rows", _factor_rows), ("solve_rows", _solve_rows),
-                                                   ("residual_rows", _residual_rows))}
+
+def _compile():
+    """The kernels, compiled on first use (once per machine, then loaded from numba's cache)."""
+    global _KERNELS, _dot, _nan_max
+    with _COMPILING:
+        if _KERNELS is None:
+            from numba import njit
+
+            jit = njit(cache=True, nogil=True, error_model="numpy")
+            inline = njit(cache=True, nogil=True, error_model="numpy", inline="always")
+            _dot, _nan_max = inline(_DOT), inline(_NAN_MAX)
+            _KERNELS = {name: jit(fn) for name, fn in (
+                ("wrench_rows", _wrench_rows), ("motion_rhs", _motion_rhs), ("internal_rows", _internal_rows),
+                ("cost_share", _cost_share), ("factor_rows", _factor_rows), ("solve_rows", _solve_rows),
+                ("residual_rows", _residual_rows))}
     return _KERNELS
 
 
@@ -257,8 +267,8 @@ def _lapack():
 
         import numpy.linalg  # noqa: F401 - loads the library first, so that the same one is found below
 
-        libs = os.path.join(os.path.dirname(os.path.dirname(np.__file__)), "numpy.libs")
-        for path in sorted(glob.glob(os.path.join(libs, "libscipy_openblas64_*.so"))):
+        for path in _loaded_openblas() or sorted(glob.glob(os.path.join(
+                os.path.dirname(os.path.dirname(np.__file__)), "numpy.libs", "libscipy_openblas64_*.so"))):
             lib = ctypes.CDLL(path)
             if hasattr(lib, "scipy_dgetrf_64_") and hasattr(lib, "scipy_dgetrs_64_"):
                 ptr = ctypes.c_void_p
@@ -267,6 +277,16 @@ def _lapack():
                 _LAPACK = (getrf, getrs)
                 break
     return _LAPACK
+
+
+def _loaded_openblas() -> list[str]:
+    """The paths of the ``libscipy_openblas64_`` libraries this process has loaded (Linux), numpy's first."""
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {line.split()[-1] for line in fh if "libscipy_openblas64_" in line}
+    except OSError:
+        return []
+    return sorted(paths, key=lambda p: ("numpy.libs" not in p, p))
 
 
 class Factored:
@@ -288,8 +308,14 @@ class Factored:
         for a in (self.LU, self.ipiv):
             a.setflags(write=False)
 
+    @property
+    def nbytes(self) -> int:
+        return self.LU.nbytes + self.ipiv.nbytes + self.info.nbytes
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``np.linalg.solve(A, b[..., None])[..., 0]`` for b (n, 6)."""
+        if np.shape(b) != (len(self.LU), 6):
+            raise ValueError(f"b: shape {np.shape(b)}; the rule is ({len(self.LU)}, 6), one per factored matrix")
         _, getrs = _lapack()
         n = len(b)
         x = np.array(b, dtype=float, order="C")

@@ -64,7 +64,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import warnings
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -469,13 +468,14 @@ def kernels_self_test() -> str:
 
 
 @functools.lru_cache(maxsize=1)
-def kernels_ready() -> bool:
-    """Whether grading runs the compiled passes: numba compiles (or loads) them and ``kernels_self_test``
-    passes; else numpy's passes serve, with a warning saying why. Never raises."""
+def kernels_reason() -> str:
+    """'' when grading runs the compiled passes (numba compiles or loads them and ``kernels_self_test``
+    passes), else why numpy's passes serve (the same columns, slower; the run says so once). Never raises."""
     try:
-        why = kernels_self_test()
+        return kernels_self_test()
     except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot compile: numpy's passes serve
-        why = f"{type(exc).__name__}: {exc}"
-    if why:
-        warnings.warn(f"grading runs numpy's passes (slower, the same columns): {why}", stacklevel=2)
-    return not why
+        return f"{type(exc).__name__}: {exc}"
+
+
+def kernels_ready() -> bool:
+    return kernels_reason() == ""

@@ -21,7 +21,6 @@ one the per-instance code gives; tests/test_reference_batch.py checks it on ever
 from __future__ import annotations
 
 import functools
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -284,6 +283,8 @@ def _residuals_self_test() -> str:
     lower[3::11] = f[3::11] + 0.1
     f[4, 3] = np.nan
     f[5] = 0.0
+    L[6, 2, :2], f[6, :2] = (1e300, -1e300), (1e10, 1e10)  # L f overflows to inf - inf: a NaN residual
+    L[7, 0, 0] = 1e308
     rows = StackedRows(np.ascontiguousarray(np.broadcast_to(np.eye(12), (n, 12, 12))), lower, upper, 0)
     want, got = _residuals(w, L, Y, rows, f, compiled=False), _residuals(w, L, Y, rows, f, compiled=True)
     for key, a in want.items():
@@ -296,15 +297,17 @@ def _residuals_self_test() -> str:
 
 
 @functools.lru_cache(maxsize=1)
-def residuals_ready() -> bool:
-    """Whether ``_residuals`` runs compiled (``_residuals_self_test`` passes); never raises."""
+def residuals_reason() -> str:
+    """'' when ``_residuals`` runs compiled (``_residuals_self_test`` passes), else why numpy serves (the same
+    numbers, slower; the run says so once). Never raises."""
     try:
-        why = _residuals_self_test()
+        return _residuals_self_test()
     except Exception as exc:  # noqa: BLE001 - numba missing, or it cannot compile: numpy serves
-        why = f"{type(exc).__name__}: {exc}"
-    if why:
-        warnings.warn(f"the reference's residuals run in numpy (slower, the same numbers): {why}", stacklevel=2)
-    return not why
+        return f"{type(exc).__name__}: {exc}"
+
+
+def residuals_ready() -> bool:
+    return residuals_reason() == ""
 
 
 def solve_pair(w: np.ndarray, L: np.ndarray, Y: np.ndarray, rows: StackedRows) -> tuple[list, np.ndarray, list, np.ndarray]:

@@ -53,7 +53,7 @@ def _nbytes(value) -> int:
         return sum(_nbytes(v) for v in value)
     if isinstance(value, dict):
         return sum(_nbytes(v) for v in value.values())
-    return 0
+    return int(getattr(value, "nbytes", 0))  # an arrow array, the factors of ``grade_kernels.Factored``
 
 
 def _read_only(value):

@@ -85,9 +85,10 @@ def warm(plugins: tuple[str, ...], specs: list[tuple[str, int, str]], sets: list
     each of ``sets`` ((name, options), sets whose pieces this worker builds) build ``WARM_INSTANCES``
     instances and their reference (the solvers' imports and first calls). Returns what failed, one line each."""
     failed: list[str] = []
-    from ldbench.bench.grade import metrics
+    from ldbench.bench.grade import metrics, reference_batch
 
-    metrics.kernels_ready()  # the compiled passes of grading, loaded and checked once (never raises)
+    metrics.kernels_ready()  # the compiled passes, loaded and checked once (never raise; the driver says why not)
+    reference_batch.residuals_ready()
     for name, options in sets:
         try:
             from ldbench import problems

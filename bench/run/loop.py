@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 
 from ldbench.bench import ConfigError, ResultsError
-from ldbench.bench.grade import metrics
+from ldbench.bench.grade import metrics, reference_batch
 
 from . import combine, guard, inflight, results, timing, worker
 from .config import RunConfig
@@ -393,7 +393,11 @@ def _warm_up(plan: Plan, say) -> float:
     per worker, and none inside a timed or time-limited call). A warm-up that fails is noted; the method's
     own calls then meet the same error in their rows. Returns the seconds spent."""
     t0 = time.perf_counter()
-    metrics.kernels_ready()  # grading's compiled passes, into numba's cache for the workers (never raises)
+    # grading's and the reference's compiled passes, into numba's cache for the workers; said once if not used
+    for why, what in ((metrics.kernels_reason(), "grading runs numpy's passes"),
+                      (reference_batch.residuals_reason(), "the reference's residuals run in numpy")):
+        if why:
+            say(f"ldbench: {what} (slower, the same numbers): {why}")
     done: set[type] = set()
     for pm in plan.methods:
         family = type(pm.method)

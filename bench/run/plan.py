@@ -23,7 +23,7 @@ import pandas as pd
 
 from ldbench import methods, problems
 from ldbench.bench import ConfigError
-from ldbench.bench.grade import invariance, metrics, reference
+from ldbench.bench.grade import invariance, metrics, reference, reference_batch
 from ldbench.methods import Method, MethodError
 from ldbench.problems.instance import DERIVED
 
@@ -479,6 +479,7 @@ def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
     if key in _BUILT:
         return _BUILT[key], {}
     payload = pickle.loads(blob)
+    reference_batch.residuals_ready()  # compiled and checked once per process, outside the piece's seconds
     t0 = time.perf_counter()
     pset = payload.recipe.build()  # a set kept as columns: its copies share their derived arrays in the worker
     t1 = time.perf_counter()

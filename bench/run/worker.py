@@ -78,22 +78,25 @@ class _Prints(dict):
 def _grading_copy(task: Task, blob: bytes):
     """The payload unpickled for grading alone (no method ever gets a reference to it), with the fingerprints
     of its instances taken (on demand) from it, which nothing else touches, and what grading needs of its
-    instances alone computed (``metrics.instance_parts``, the rows' labels; for a batch method, what the batch
-    path checks of the piece); kept for the other methods of the set. Returns it and the seconds it took (0.0
-    when it was kept already)."""
+    instances alone computed (``metrics.instance_parts``, the rows' labels) and, where the piece may go
+    through the batch path (``task.batch``), that path's checks of the piece (its runs, its fingerprint as a
+    set); kept for the other methods of the set. Returns it and the seconds it took (0.0 when it was kept
+    already)."""
     key = (task.token, task.payload)
     entry = _GRADING.get(key)
     if entry is not None:
         return entry, 0.0
+    metrics.kernels_ready()  # compiled and checked once per process (a Dask worker has no warm-up of its own)
     t0 = time.perf_counter()
     payload = pickle.loads(blob)
     payload.pset.share_derived()
-    metrics.instance_parts(payload.pset)
-    set_parts.labels(payload.pset)
     prints = _Prints(payload.pset)
-    if task.batch and len(payload.pset):  # what the batch path checks of the piece, once for its methods
-        prints.runs_are_names = batch_checks.runs_are_names(payload.pset, payload.runs)
-        prints.whole  # noqa: B018 - the set's fingerprint, taken now
+    if len(task.todo) == len(payload.pset) > 0:  # a resumed piece grades its missing rows alone (pset[todo])
+        metrics.instance_parts(payload.pset)
+        set_parts.labels(payload.pset)
+        if task.batch:  # what the batch path checks of the piece, once for its methods
+            prints.runs_are_names = batch_checks.runs_are_names(payload.pset, payload.runs)
+            prints.whole  # noqa: B018 - the set's fingerprint, taken now
     entry = _GRADING[key] = payload, prints
     return entry, time.perf_counter() - t0
 
