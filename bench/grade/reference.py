@@ -269,9 +269,10 @@ def needs_phase_one(status_a: str, fa_given: bool, status_b: str, fb_given: bool
 _FLOAT_FIELDS = ("primal", "stationarity", "complementarity", "solver_gap", "margin", "grip_min")
 
 
-def compute_reference(pset: problems.ProblemSet) -> Reference:
+def compute_reference(pset: problems.ProblemSet, keyed: bool = True) -> Reference:
     """The reference of every instance of ``pset`` (no cache): rigid grasps in array form, a chunk at a
-    time (``reference_batch``), contact grasps one by one."""
+    time (``reference_batch``), contact grasps one by one. ``keyed=False`` leaves ``key`` empty (a reference
+    that will not be cached, such as a worker's share of a set: the digest costs about 1 us per instance)."""
     n = len(pset)
     L, Y = (np.asarray(pset.L), np.asarray(pset.Y)) if n else (np.zeros((0, 6, 12)), np.zeros((0, 6)))
     weights = np.asarray(pset.weights) if n else np.zeros((0, 12))
@@ -296,7 +297,7 @@ def compute_reference(pset: problems.ProblemSet) -> Reference:
     pyramid_cost = np.where(pyramid_verdict == "optimal", 0.5 * np.einsum("ij,ij,ij->i", pyramid_f, weights, pyramid_f),
                             np.nan)
     return Reference(
-        set_name=pset.name, key=reference_key(pset), verdict=verdict, f=f, cost=cost,
+        set_name=pset.name, key=reference_key(pset) if keyed else "", verdict=verdict, f=f, cost=cost,
         active=out["active_bounds"].any(axis=1) | out["active_joint"] | out["active_contact"],
         active_bounds=out["active_bounds"], active_joint=out["active_joint"],
         **{k: out[k] for k in _FLOAT_FIELDS}, note=out["note"].astype(str), active_contact=out["active_contact"],

@@ -483,7 +483,7 @@ def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
     t0 = time.perf_counter()
     pset = payload.recipe.build()  # a set kept as columns: its copies share their derived arrays in the worker
     t1 = time.perf_counter()
-    ref = metrics.ReferenceArrays.of(reference.compute_reference(pset)) if len(pset) else None
+    ref = metrics.ReferenceArrays.of(reference.compute_reference(pset, keyed=False)) if len(pset) else None
     t2 = time.perf_counter()
     recipe = payload.recipe  # a piece of consecutive instances, each its own run
     built = pickle.dumps(Payload(pset, np.arange(recipe.start, recipe.stop), np.arange(len(recipe)).reshape(-1, 1), ref),
