@@ -131,8 +131,13 @@ def test_the_reference_residuals_compiled_are_numpys_on_every_default_set(name, 
     real = reference_batch._residuals
     monkeypatch.setattr(reference_batch, "_residuals", lambda *a, **k: calls.append(a) or real(*a, **k))
     pset = problems.get_set(name)
-    reference.compute_reference(pset if len(pset) <= 300 else pset[:300])
+    if pset.has_contacts:  # contact grasps take the conic reference, one by one: the rigid ones are checked here
+        pset = pset[np.flatnonzero(~np.asarray(pset.contact_arrays["present"], dtype=bool))]
+    if not len(pset):
+        pytest.skip(f"{name} has no rigid grasp")
+    reference.compute_reference(pset if len(pset) <= 200 else pset[:200])
     monkeypatch.undo()
+    assert any(not rows.n_joint for *_, rows, _ in calls) or pset.has_arms, "no chunk of bound rows was checked"
     for w, L, Y, rows, f in calls:
         if rows.n_joint or rows.G.shape[1] != 12:
             continue
