@@ -470,9 +470,10 @@ _BUILT = BoundedCache(4, 32 * 2**20, len)  # built payloads (pickled), at most 3
 
 def built_payload(task: Task, blob: bytes) -> tuple[bytes, dict]:
     """The payload with its instances, and the seconds spent building it here (``build``: the instances and
-    the payload's pickle, ``reference``; empty where nothing was built): a recipe (``Payload.recipe``, ``Task.recipe``) is built once per worker
-    for every method of the piece: the instances with ``SliceRecipe.build`` (bit-identical to the same
-    instances of the whole set) and their reference with ``reference.compute_reference``."""
+    the payload's pickle, ``reference``; empty where nothing was built): a recipe (``Payload.recipe``,
+    ``Task.recipe``) is built once per worker for every method of the piece: the instances with
+    ``SliceRecipe.build`` (bit-identical to the same instances of the whole set) and their reference with
+    ``reference.compute_reference``."""
     if not task.recipe:
         return blob, {}
     key = (task.token, task.payload)
