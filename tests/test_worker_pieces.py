@@ -49,8 +49,9 @@ def test_pieces_built_by_the_worker_give_the_rows_of_pieces_built_by_the_driver(
 
 
 def test_a_piece_set_is_cut_into_index_ranges():
-    chunks = plan.chunk_runs(plan.PieceSet("random", {"size": 10}, 10), 4)
-    assert [np.concatenate(c).tolist() for c in chunks] == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9]]
+    assert plan.piece_bounds(10, 4) == [(0, 4), (4, 8), (8, 10)]
+    assert [[int(i) for i in c] for c in (range(a, b) for a, b in plan.piece_bounds(10, 4))] == [
+        [0, 1, 2, 3], [4, 5, 6, 7], [8, 9]]
 
 
 @pytest.mark.slow

@@ -360,12 +360,18 @@ def self_test(evaluate) -> str:
         want = evaluate(pset, sol, compiled=False)
         got = evaluate(pset, sol, compiled=True)
     for column, a in want.items():
-        b = got[column]
-        if a.dtype.kind == "f":
-            nan = np.isnan(a)
-            same = (nan == np.isnan(b)).all() and (a[~nan].view(np.uint64) == b[~nan].view(np.uint64)).all()
-        else:
-            same = (a == b).all()
-        if not same:
+        if not same_bits(a, got[column]):
             return f"column {column} differs from numpy's on the test piece"
     return ""
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal arrays: the same dtype and shape, and for floats NaN in the same places and the same bits
+    elsewhere (so +0.0 differs from -0.0)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype != b.dtype or a.shape != b.shape:
+        return False
+    if a.dtype.kind != "f":
+        return bool((a == b).all())
+    nan = np.isnan(a)
+    return bool((nan == np.isnan(b)).all() and (a[~nan].view(np.uint64) == b[~nan].view(np.uint64)).all())

@@ -179,8 +179,9 @@ def chunk_runs(pset: problems.ProblemSet, chunk_size: int) -> list[list[np.ndarr
     """The set cut into chunks of runs (index arrays solved in order with ``reset`` before each run):
     every instance its own run, or for a trajectory set every trajectory; a chunk holds whole runs, up to
     ``chunk_size`` instances (a longer trajectory is one chunk by itself). Where every instance is its own
-    run, a chunk is one (k, 1) index array, whose rows are its runs (no Python object per instance)."""
-    if isinstance(pset, PieceSet) or (pset.columns is not None and not pset.is_trajectory):
+    run, a chunk is one (k, 1) index array, whose rows are its runs (no Python object per instance). A set the
+    workers build (``PieceSet``) is cut by ``piece_bounds`` instead."""
+    if pset.columns is not None and not pset.is_trajectory:
         # every instance its own run: one (k, 1) array per chunk, whose rows are the runs
         return [np.arange(a, b).reshape(-1, 1) for a, b in piece_bounds(len(pset), chunk_size)]
     if pset.is_trajectory:
